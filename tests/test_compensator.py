@@ -281,7 +281,7 @@ def test_lowpass_off_passes_the_raw_rate_and_integrates_it():
     ({"primary_axis": 4}, "primary_axis"), ({"dyn2_method": "lsq"}, "dyn2_method"), ({"dyn_skip": -1}, "dyn_skip"),
 ])
 def test_bad_parameters_are_named(kw, name):
-    with pytest.raises(ParameterError, match=rf"parameter {name}="):
+    with pytest.raises(ParameterError, match=rf"parameter {name}(\[[0-9,]+\])?="):
         Compensator(**kw)
 
 

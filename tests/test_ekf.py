@@ -230,7 +230,7 @@ def test_waits_for_running_then_starts_from_x0_P0():
     ({"mode": "ukf"}, "mode"), ({"weighting": "alpha"}, "weighting"),
 ])
 def test_bad_parameters_are_named(kw, name):
-    with pytest.raises(ParameterError, match=rf"parameter {name}="):
+    with pytest.raises(ParameterError, match=rf"parameter {name}(\[[0-9,]+\])?="):
         FuzzyEKF(**kw)
 
 

@@ -203,9 +203,9 @@ def test_warm_up_drift_follows_the_configured_exponential():
     ({"temp_ambient": -5.0}, "temp_ambient"),
 ])
 def test_bad_parameters_name_parameter_and_value(kw, name):
-    with pytest.raises(ParameterError, match=rf"parameter {name}=") as e:
+    with pytest.raises(ParameterError, match=rf"parameter {name}(\[[0-9,]+\])?=") as e:
         Gyro(**kw)
-    assert e.value.name == name
+    assert e.value.name.split("[")[0] == name
 
 
 def test_nan_input_raises_input_error_naming_the_element():

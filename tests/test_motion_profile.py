@@ -118,7 +118,7 @@ def test_bad_csv_is_named(tmp_path):
                                       ({"period": -3.0}, "period"), ({"amplitude": float("nan")}, "amplitude"),
                                       ({"t_ramp": 0.0}, "t_ramp")])
 def test_bad_parameters(kw, name):
-    with pytest.raises(ParameterError, match=rf"parameter {name}=") as e:
+    with pytest.raises(ParameterError, match=rf"parameter {name}(\[[0-9,]+\])?=") as e:
         MotionProfile(**kw)
     if name == "scenario":
         assert all(s in str(e.value) for s in SCENARIOS)

@@ -39,7 +39,7 @@ def test_structured_names():
      ({"n": 2.5}, "n"), ({"gian": 1.0}, "gian")],
 )
 def test_bad_parameters_are_named(kw, name):
-    with pytest.raises(ParameterError, match=rf"parameter {name}="):
+    with pytest.raises(ParameterError, match=rf"parameter {name}(\[[0-9,]+\])?="):
         Toy(**kw)
 
 

@@ -75,10 +75,12 @@ def _coerce(p, v):
     if p.type == "Integer":
         try:
             iv = int(v)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(p.name, v, "must be an integer") from None
         if iv != v:
             raise ParameterError(p.name, v, "must be an integer")
+        if not p.contains(iv):
+            raise ParameterError(p.name, iv, f"out of range: must be in {p.range_text()}")
         return iv
     try:
         a = np.array(v, dtype=float)
@@ -87,9 +89,33 @@ def _coerce(p, v):
         raise ParameterError(p.name, v, f"must be {what}") from None
     if a.shape != tuple(p.shape):
         raise ParameterError(p.name, v, f"shape {a.shape}, expected {tuple(p.shape)}")
-    if not np.all(np.isfinite(a)):
-        raise ParameterError(p.name, v, "must be finite")
+    for name, x in zip(p.scalar_names(), a.ravel().tolist()):
+        if not p.contains(x):
+            raise ParameterError(name, x, "must be finite" if not math.isfinite(x)
+                                 else f"out of range: must be in {p.range_text()}")
     return float(a) if not p.shape else a
+
+
+_BOUNDS: dict = {}
+
+
+def _input_elements(cls) -> list[tuple]:
+    """(FMI name, port, index into u) of every input element of core class ``cls``."""
+    flat = [(n, p) for p in _ports.of(cls.PORTS, "input") for n in p.scalar_names()]
+    return [(n, p, i) for i, (n, p) in enumerate(flat)]
+
+
+def _input_bounds(cls) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bound of every input element of ``cls`` (±inf where unbounded;
+    a Boolean is [0, 1] and must be 0 or 1: an integer-valued float in that range)."""
+    if cls not in _BOUNDS:
+        lo, hi = [], []
+        for p in _ports.of(cls.PORTS, "input"):
+            a, b = (0.0, 1.0) if p.type == "Boolean" else (p.min, p.max)
+            lo += [-math.inf if a is None else float(a)] * p.size
+            hi += [math.inf if b is None else float(b)] * p.size
+        _BOUNDS[cls] = np.array(lo), np.array(hi)
+    return _BOUNDS[cls]
 
 
 class Core:
@@ -121,12 +147,18 @@ class Core:
             self.require(n, bool(np.all(np.asarray(self.p[n]) >= 0)), "must be >= 0")
 
     def check_inputs(self, u) -> None:
-        """Raise InputError naming the first non-finite input element."""
-        if not math.isfinite(float(np.sum(u))):
-            names = _ports.signal_names(self.PORTS, "input")
-            for n, v in zip(names, u):
-                if not math.isfinite(v):
-                    raise InputError(n, float(v), "must be finite")
+        """Raise InputError naming the first input element that is not finite or
+        outside its port's [min, max] (a Boolean: 0 or 1)."""
+        lo, hi = _input_bounds(type(self))
+        if math.isfinite(float(np.sum(u))) and bool(np.all(u >= lo)) and bool(np.all(u <= hi)):
+            return
+        for n, p, v in _input_elements(type(self)):
+            x = float(u[v])
+            if not math.isfinite(x):
+                raise InputError(n, x, "must be finite")
+            if not lo[v] <= x <= hi[v]:
+                raise InputError(n, x, f"out of range: must be {p.range_text()}" if p.type == "Boolean"
+                                 else f"out of range: must be in {p.range_text()}")
 
     # -- the contract ----------------------------------------------------------
     def reset(self) -> None:

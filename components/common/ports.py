@@ -16,6 +16,7 @@ FMI boundary.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 
 CAUSALITIES = ("parameter", "input", "output")
@@ -31,7 +32,12 @@ class Port:
     ("1" for dimensionless, "" for non-Real); display_unit: e.g. "deg";
     shape: () for a scalar, (n,) or (n, m); start: default value (scalar, or a
     nested sequence of the port's shape); labels: one word per element of a
-    vector (e.g. ("roll", "pitch", "yaw")), used in descriptions.
+    vector (e.g. ("roll", "pitch", "yaw")), used in descriptions;
+    min / max: the valid range of every element (Real and Integer ports; None =
+    unbounded on that side), from the physics (a stroke, a voltage rail, a
+    positive covariance); checked for parameters by the core's constructor and
+    for inputs by its ``step``, and written to the modelDescription as FMI
+    ``min`` / ``max``; nominal: FMI ``nominal`` of a Real (None = not given).
     """
 
     name: str
@@ -43,6 +49,9 @@ class Port:
     shape: tuple = ()
     display_unit: str | None = None
     labels: tuple = field(default=())
+    min: float | None = None
+    max: float | None = None
+    nominal: float | None = None
 
     def __post_init__(self):
         if self.causality not in CAUSALITIES:
@@ -53,6 +62,32 @@ class Port:
             raise ValueError(f"port {self.name}: only Real ports may have a shape")
         if self.labels and len(self.labels) != self.size:
             raise ValueError(f"port {self.name}: {len(self.labels)} labels for {self.size} elements")
+        if self.type in ("Boolean", "String") and (self.min, self.max, self.nominal) != (None, None, None):
+            raise ValueError(f"port {self.name}: a {self.type} port has no min/max/nominal")
+        if self.min is not None and self.max is not None and not self.min <= self.max:
+            raise ValueError(f"port {self.name}: min {self.min!r} > max {self.max!r}")
+        if self.causality != "output" and self.type in ("Real", "Integer"):
+            bad = [s for s in self.scalar_starts() if not self.contains(s)]
+            if bad:
+                raise ValueError(f"port {self.name}: start {bad[0]!r} outside {self.range_text()}")
+
+    def contains(self, value) -> bool:
+        """True if the scalar ``value`` is finite and within [min, max]."""
+        return (math.isfinite(value) and (self.min is None or value >= self.min)
+                and (self.max is None or value <= self.max))
+
+    def range_text(self) -> str:
+        """The valid range as text, e.g. ``[0, 0.5]``, ``>= 0``, ``finite``."""
+        if self.type == "Boolean":
+            return "0 or 1"
+        lo, hi = self.min, self.max
+        if lo is not None and hi is not None:
+            return f"[{lo!r}, {hi!r}]"
+        if lo is not None:
+            return f">= {lo!r}"
+        if hi is not None:
+            return f"<= {hi!r}"
+        return "finite"
 
     @property
     def size(self) -> int:
