@@ -7,7 +7,8 @@ from scipy.linalg import expm as scipy_expm
 
 from gyroalign_components.common.core import ParameterError
 from gyroalign_components.common.linear import expm
-from gyroalign_components.common.rotation import euler_zyx, rot_zyx
+from gyroalign_components.common.ports import EULER
+from gyroalign_components.common.rotation import euler_from_quat, quat_from_euler, quat_step, rot_zyx
 from gyroalign_components.motion_profile.core import MotionProfile
 from gyroalign_components.platform import kinematics as kin
 from gyroalign_components.platform.core import Platform
@@ -139,44 +140,34 @@ def test_servo_bound_never_skips_a_stop_contact():
     assert 200 < hits < 1800  # both paths exercised
 
 
-def pitch_run(seconds, dt=T, **kw):
-    prof = MotionProfile(scenario="pitch_sin", t_rest=0.5, t_ramp=1.5)
+def pitch_run(seconds, dt=T, scenario="pitch_sin", **kw):
+    prof = MotionProfile(scenario=scenario, t_rest=0.5, t_ramp=1.5)
     plat = Platform(**kw)
     n = int(round(seconds / dt))
-    Y, R, engaged = [], [], []
+    Y, R = [], []
     for k in range(n):
         Y.append(plat.step(k * dt, dt, prof.pose((k + 1) * dt)[0]).copy())
         R.append(plat.true_rotation())
-        engaged.append([v != 0.0 for v in plat.transmission.v_B])
-    pitch_run.engaged = np.array(engaged)  # per step: which transmissions drag their load (not in the gap)
     return np.array(Y), np.array(R), plat
 
 
-def fd_rate_error(h, seconds):
-    """max |rate_true − ω_fd| with ω_fd from the central difference of R_true: [ω]× = Rᵀ Ṙ, except at the
-    steps around a backlash engagement or release (a kink in the load-side position: there the central
-    difference is O(h) off, not O(h²))."""
-    Y, R, _ = pitch_run(seconds, dt=h)
-    changed = np.flatnonzero(np.any(pitch_run.engaged[1:] != pitch_run.engaged[:-1], axis=1))
-    near = np.zeros(len(R), bool)
-    for i in changed:
-        near[max(0, i - 1):i + 4] = True
-    k = np.arange(1, len(R) - 1)
-    k = k[~near[k]]
-    W = np.einsum("kji,kjl->kil", R[k], (R[k + 1] - R[k - 1]) / (2 * h))
-    w_fd = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=1)
-    np.testing.assert_allclose([euler_zyx(r) for r in R], Y[:, 3:6], atol=1e-15)
-    return np.max(np.abs(Y[k, 6:9] - w_fd)), np.max(np.abs(Y[:, 6:9])), len(changed)
-
-
-def test_rate_true_matches_finite_difference_of_true_rotation():
-    """The difference is the central difference's own O(h²) error (servo, transmission and mode transients),
-    so it falls by 4 when h halves; an inconsistent rate would leave an h-independent error."""
-    e1, peak, n1 = fd_rate_error(1e-3, 2.5)
-    e2, _, n2 = fd_rate_error(5e-4, 2.5)
-    print(f"\nrate_true vs central difference of R_true: {e1:.2e} (h = 1 ms), {e2:.2e} rad/s (h = 0.5 ms); "
-          f"peak rate {peak:.3f} rad/s; {n1}, {n2} backlash engagements/releases left out (±2 steps)")
-    assert n1 > 5 and e2 <= 3e-5 and e1 / e2 > 3.5
+@pytest.mark.parametrize("scenario, axis", [("pitch_sin", 1), ("roll_sin", 0), ("yaw_sin", 2)])
+def test_rate_true_integrates_to_the_true_attitude(scenario, axis):
+    """60 s sine on one axis: the held step rates rotate the start attitude exactly into att_true
+    (quaternion steps, every axis, 1e-12 rad), and on the moving axis Σ|ω dt − Δatt| / Σ|Δatt| ≤ 0.1 %
+    (the Euler angles' own coupling to the small off-axis motion is all that is left)."""
+    Y, _, plat = pitch_run(60.0, scenario=scenario)
+    att, w = Y[:, 3:6], Y[:, 6:9]
+    plat.reset()  # its outputs at t = 0: the start attitude
+    q, err = tuple(quat_from_euler(*plat.y[3:6])), 0.0
+    for k in range(len(Y)):
+        q = quat_step(q, *w[k], T)
+        err = max(err, float(np.max(np.abs(np.array(euler_from_quat(q)) - att[k]))))
+    d_att = np.diff(np.vstack([plat.y[3:6], att]), axis=0)[:, axis]
+    rel = np.sum(np.abs(w[:, axis] * T - d_att)) / np.sum(np.abs(d_att))
+    print(f"\n{scenario}: |∫ω − Δatt| / |Δatt| = {rel:.2e} on {EULER[axis]}, "
+          f"quaternion integral vs att_true {err:.1e} rad")
+    assert rel <= 1e-3 and err <= 1e-12
 
 
 STIFF = {"backlash": [0.0] * 6, "transmission_frequency": [1000.0] * 6, "mode_frequency": [200.0] * 3,

@@ -10,8 +10,9 @@ Jacobian); a lightly damped structural mode deflects the plate from it
 (driven by the mechanism's angular acceleration). The motor-side joints are
 quantised (encoders, linear scales) and the forward kinematics of the nominal
 geometry (Newton with the numerical Jacobian, warm-started) gives the
-measured pose: it sees the servos' asynchrony, not what happens after them. The step runs in plain Python
-floats (see kinematics.py).
+measured pose: it sees the servos' asynchrony, not what happens after them. The true body rate is the
+step mean from the true attitude's increment (rotation_rate), so it integrates to the true attitude. The
+step runs in plain Python floats (see kinematics.py).
 """
 from __future__ import annotations
 
@@ -82,7 +83,8 @@ class Platform(Core):
              display_unit="mm", labels=("x", "y", "z")),
         Port("att_true", "output", "true plate attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg", labels=EULER),
-        Port("rate_true", "output", "true body rates p q r", "rad/s", (0.0, 0.0, 0.0), shape=(3,),
+        Port("rate_true", "output", "true body rates p q r, the mean over the step (they integrate to att_true)",
+             "rad/s", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg/s", labels=("p", "q", "r")),
         Port("pos_fk", "output", "plate position by forward kinematics of the measured joints", "m",
              (0.0, 0.0, 0.50), shape=(3,), display_unit="mm", labels=("x", "y", "z")),
@@ -151,10 +153,11 @@ class Platform(Core):
         self.truth.linearise(X, self.q)
         self.X_mech, self.Xdot_mech = X, [0.0] * 6
         self.omega_mech = [0.0] * 3
-        self.delta, self.delta_dot = [0.0] * 3, [0.0] * 3
+        self.delta = [0.0] * 3
         self.eta, self.eta_dot = [0.0] * 3, [0.0] * 3
         self.X_fk = self.X_fk_prev = list(self.home)
-        self.y = self._outputs(*self._measure(), saturated=False)
+        self.R_prev = self._true_rotation()
+        self.y = self._outputs(*self._measure(), saturated=False, dt=0.0)
 
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float).tolist()
@@ -167,7 +170,7 @@ class Platform(Core):
         self.q, self.qdot, stopped = self.servo.advance(self.q, self.qdot, q_sat)
         self.q_load, qdot_load = self.transmission.advance(self.q, self.qdot)
         self._mechanism(u, qdot_load, dt)
-        self.y = self._outputs(*self._measure(), saturated=q_sat != q_cmd or stopped)
+        self.y = self._outputs(*self._measure(), saturated=q_sat != q_cmd or stopped, dt=dt)
         return self.y
 
     def _mechanism(self, u: list, qdot_load: list, dt: float) -> None:
@@ -189,7 +192,7 @@ class Platform(Core):
         new = [(a00 * d + a01 * v + b0 * a, a10 * d + a11 * v + b1 * a)
                for (a00, a01, a10, a11, b0, b1), d, v, a in zip(self.mode, self.eta, self.eta_dot, alpha)]
         self.eta, self.eta_dot = [n[0] for n in new], [n[1] for n in new]
-        self.delta, self.delta_dot = _times3(V, self.eta), _times3(V, self.eta_dot)
+        self.delta = _times3(V, self.eta)
 
     def _measure(self):
         """Quantised motor-side joints (the encoders) and their nominal FK, started from the linear
@@ -208,15 +211,36 @@ class Platform(Core):
         """R_true as a 3×3 array."""
         return np.array(self._true_rotation()).reshape(3, 3)
 
-    def _outputs(self, q_meas, it, ok, saturated) -> np.ndarray:
-        """[p q r] = R(δ)ᵀ ω_mech + E⁻¹(δ) δ̇: the exact body rate of R_true."""
-        d = self.delta
-        Rd = kin.rotation(*d)
-        w = self.omega_mech
-        e = kin.body_rates(d[0], d[1], self.delta_dot)
-        rate = [Rd[i] * w[0] + Rd[3 + i] * w[1] + Rd[6 + i] * w[2] + e[i] for i in range(3)]
-        return np.array(self.X_mech[:3] + kin.euler_angles(self._true_rotation()) + rate + self.X_fk + q_meas
+    def _outputs(self, q_meas, it, ok, saturated, dt: float) -> np.ndarray:
+        """The outputs; the body rate is the step mean ω = log(R_prevᵀ R_true)/dt (rotation_rate), so a
+        rate held over the step rotates R_prev exactly into R_true."""
+        R = self._true_rotation()
+        rate = rotation_rate(self.R_prev, R, dt)
+        self.R_prev = R
+        return np.array(self.X_mech[:3] + kin.euler_angles(R) + rate + self.X_fk + q_meas
                         + [float(it), float(ok), float(saturated)])
+
+
+def rotation_rate(A, B, dt: float) -> list[float]:
+    """The constant body rate ω that turns A into B in dt: [ω dt]× = log(Aᵀ B) (nine floats row-major
+    each). With D = AᵀB, v = ½(D₂₁ − D₁₂, D₀₂ − D₂₀, D₁₀ − D₀₁) = n sin a and cos a = ½(tr D − 1):
+    ω = n·atan2(|v|, cos a)/dt (0 when dt = 0, the start)."""
+    if dt == 0.0:
+        return [0.0, 0.0, 0.0]
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
+    d01 = a00 * b01 + a10 * b11 + a20 * b21
+    d02 = a00 * b02 + a10 * b12 + a20 * b22
+    d10 = a01 * b00 + a11 * b10 + a21 * b20
+    d12 = a01 * b02 + a11 * b12 + a21 * b22
+    d20 = a02 * b00 + a12 * b10 + a22 * b20
+    d21 = a02 * b01 + a12 * b11 + a22 * b21
+    trace = (a00 * b00 + a10 * b10 + a20 * b20) + (a01 * b01 + a11 * b11 + a21 * b21) \
+        + (a02 * b02 + a12 * b12 + a22 * b22)
+    v = (0.5 * (d21 - d12), 0.5 * (d02 - d20), 0.5 * (d10 - d01))
+    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    k = (math.atan2(s, 0.5 * (trace - 1.0)) / s if s > 0.0 else 1.0) / dt
+    return [k * v[0], k * v[1], k * v[2]]
 
 
 def _times3(V, x) -> list[float]:
