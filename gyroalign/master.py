@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import ctypes
+import difflib
 import io
 import os
 import sys
@@ -229,10 +230,19 @@ def _parameter_values(instances, ssv, parameters) -> dict:
         mv = {v.name: v for v in by_name[comp].md.modelVariables}
         for var, typ, _value in values:
             if var not in mv or mv[var].causality not in ("parameter", "input"):
-                raise SimulationError(f"parameter {comp}.{var}: no such parameter in {by_name[comp].fmu_path.name}")
+                settable = [f"{comp}.{n}" for n, v in mv.items() if v.causality in ("parameter", "input")]
+                raise SimulationError(f"parameter {comp}.{var}: no such parameter in {by_name[comp].fmu_path.name}"
+                                      + suggest(f"{comp}.{var}", settable))
             if typ is not None and typ != mv[var].type:
                 raise SimulationError(f"parameter {comp}.{var}: given as {typ}, FMU variable is {mv[var].type}")
     return out
+
+
+def suggest(name: str, known: list[str]) -> str:
+    """'; did you mean …?' with the names in ``known`` close to ``name`` (its elements ``name[i]``
+    if it has any, else the closest spellings), or '' when none is close."""
+    close = [k for k in known if k.startswith(name + "[")] or difflib.get_close_matches(name, known, n=5)
+    return f"; did you mean {', '.join(close)}?" if close else ""
 
 
 def _convert(typ: str, value, where: str):
@@ -280,12 +290,19 @@ def _function(fmu: FMU2Slave, name: str, prototype):
     return prototype(ctypes.cast(getattr(fmu.dll, name), ctypes.c_void_p).value)
 
 
-def _instantiate(inst: _Instance, workdir: Path, values: list, stop_time: float) -> None:
+def _load(inst: _Instance, workdir: Path) -> None:
+    """Unpack ``inst``'s FMU into ``workdir`` and load its library (``inst.fmu``, not yet instantiated)."""
     md = inst.md
     unzip = workdir / "fmus" / inst.name
     extract(str(inst.fmu_path), str(unzip))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
+    inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
+
+
+def _instantiate(inst: _Instance, values: list, stop_time: float) -> None:
+    md, fmu = inst.md, inst.fmu
+    inst.log.clear()
+
     def logger(env, instance, status, category, message):
         if status > 1:
             inst.log.append(message.decode(errors="replace"))
@@ -297,7 +314,6 @@ def _instantiate(inst: _Instance, workdir: Path, values: list, stop_time: float)
     cb.stepFinished = fmi2StepFinishedTYPE()
     inst.callbacks = cb  # keep the ctypes callbacks alive
     fmu.instantiate(callbacks=cb, loggingOn=True)
-    inst.fmu = fmu
     mv = {v.name: v for v in md.modelVariables}
     for v in md.modelVariables:  # start values of the inputs
         if v.causality == "input" and v.start is not None:
@@ -316,6 +332,15 @@ def _status_error(inst: _Instance, what: str, t: float) -> SimulationError:
     return SimulationError(f"{inst.name}: {what} failed at t={t:.6g} s: {' '.join(inst.log)}")
 
 
+def _check_options(master: str, dt, time_grid: str) -> None:
+    if time_grid not in TIME_GRIDS:
+        raise SimulationError(f"time_grid={time_grid!r}: expected one of {', '.join(TIME_GRIDS)}")
+    if master not in MASTERS:
+        raise SimulationError(f"master={master!r}: expected one of {', '.join(MASTERS)}")
+    if not (isinstance(dt, (int, float)) and dt > 0):
+        raise SimulationError(f"dt={dt!r}: must be > 0")
+
+
 def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float | None = None,
              master: str = "gauss-seidel", output: str | os.PathLike | None = None,
              record: list[str] | None = None, ssv=None, parameters: dict | None = None,
@@ -328,48 +353,93 @@ def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float
     point, the first at t = 0 after the initial exchange. ``output``: also
     write it as CSV (``name [unit]`` header), atomically. ``time_grid``: see
     ``communication_points`` (``ns`` reproduces OSP libcosim's step times).
+    One run of a ``System``; for many runs of one scenario keep a ``System``.
     """
-    if time_grid not in TIME_GRIDS:
-        raise SimulationError(f"time_grid={time_grid!r}: expected one of {', '.join(TIME_GRIDS)}")
-    if master not in MASTERS:
-        raise SimulationError(f"master={master!r}: expected one of {', '.join(MASTERS)}")
-    if not (isinstance(dt, (int, float)) and dt > 0):
-        raise SimulationError(f"dt={dt!r}: must be > 0")
-    ssp = resolve_scenario(scenario)
-    if output is not None and not Path(output).parent.is_dir():
-        raise SimulationError(f"output folder {str(Path(output).parent)!r} does not exist")
-    with tempfile.TemporaryDirectory(prefix="gyroalign-") as tmp:
-        work = Path(tmp)
-        instances, conns = _read_system(ssp, work)
-        feeds = _check_wiring(instances, conns)
+    _check_options(master, dt, time_grid)
+    with System(scenario) as s:
+        return s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid)
+
+
+class System:
+    """An SSP system read, checked and unpacked once, its FMU libraries loaded; ``simulate``
+    co-simulates it any number of times, each run on freshly instantiated FMUs (what the module's
+    ``simulate`` does per call). ``close()`` (or ``with``) frees the libraries and the files."""
+
+    def __init__(self, scenario: str | os.PathLike = experiments.DEFAULT):
+        self.ssp = resolve_scenario(scenario)
+        self._tmp = tempfile.TemporaryDirectory(prefix="gyroalign-")
+        self.instances = []
+        try:
+            work = Path(self._tmp.name)
+            instances, conns = _read_system(self.ssp, work)
+            self.feeds = _check_wiring(instances, conns)
+            for inst in instances:
+                _load(inst, work)
+                self.instances.append(inst)
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> System:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for inst in self.instances:
+            inst.fmu.freeLibrary()
+        self.instances = []
+        self._tmp.cleanup()
+
+    @property
+    def guids(self) -> dict:
+        """component -> its FMU's GUID."""
+        return {i.name: i.md.guid for i in self.instances}
+
+    def parameter_names(self) -> list[str]:
+        """Every name ``simulate(parameters=…)`` accepts: ``component.variable`` (parameters and inputs)."""
+        return [f"{i.name}.{v.name}" for i in self.instances for v in i.md.modelVariables
+                if v.causality in ("parameter", "input")]
+
+    def simulate(self, stop_time: float | None = None, master: str = "gauss-seidel",
+                 output: str | os.PathLike | None = None, record: list[str] | None = None, ssv=None,
+                 parameters: dict | None = None, dt: float = system.DT, progress: bool | None = None,
+                 time_grid: str = "uniform") -> np.ndarray:
+        """One co-simulation run: the arguments and the result of the module's ``simulate``."""
+        _check_options(master, dt, time_grid)
+        if output is not None and not Path(output).parent.is_dir():
+            raise SimulationError(f"output folder {str(Path(output).parent)!r} does not exist")
+        instances = self.instances
         values = _parameter_values(instances, ssv, parameters)
         if stop_time is None:
             known = sorted({n for i in instances for n in i.set_names if n in experiments.EXPERIMENTS})
             if not known:
-                raise SimulationError(f"{ssp}: not a known experiment; give stop_time")
+                raise SimulationError(f"{self.ssp}: not a known experiment; give stop_time")
             stop_time = experiments.get(known[0]).stop_time
         if not stop_time >= 0:
             raise SimulationError(f"stop_time={stop_time!r}: must be >= 0")
-        plan = _plan(instances, feeds, record)
+        plan = _plan(instances, self.feeds, record)
         try:
             for inst in instances:
                 try:
-                    _instantiate(inst, work, values[inst.name], stop_time)
+                    _instantiate(inst, values[inst.name], stop_time)
                 except Exception as e:  # fmpy's FMICallException: the FMU logged why
                     raise SimulationError(f"{inst.name}: initialisation failed: {e} {' '.join(inst.log)}") from None
             result = _run(instances, plan, int(round(stop_time / dt)), dt, master,
                           sys.stdout.isatty() if progress is None else progress, time_grid)
         finally:
             for inst in instances:
-                if inst.fmu is not None:
+                if inst.fmu.component is not None:
                     try:
                         inst.fmu.terminate()
                     except Exception:
                         pass
-                    inst.fmu.freeInstance()
-    if output is not None:
-        write_csv(result, plan["units"], output)
-    return result
+                    inst.fmu.fmi2FreeInstance(inst.fmu.component)
+                    inst.fmu.component = None
+        if output is not None:
+            write_csv(result, plan["units"], output)
+        return result
 
 
 def _plan(instances: list[_Instance], feeds: dict, record) -> dict:
