@@ -309,7 +309,10 @@ def stage(name: str, class_name: str, work: Path, src_root: Path = COMPONENTS_DI
         shutil.rmtree(work)
     for sub, files in (("", [src_root / "__init__.py"]),
                        ("common", sorted((src_root / "common").glob("*.py"))),
-                       (name, sorted((src_root / name).glob("*.py")))):
+                       (name, sorted((src_root / name).glob("*.py"))),
+                       (f"{name}/profiles", sorted((src_root / name).glob("profiles/*.csv")))):
+        if not files:
+            continue
         d = work / pkg / sub
         d.mkdir(parents=True, exist_ok=True)
         for f in files:

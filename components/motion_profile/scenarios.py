@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import csv
 import math
+from pathlib import Path
 
 import numpy as np
 
 AXIS = {"roll_sin": 3, "pitch_sin": 4, "yaw_sin": 5, "heave_sin": 2}
 N_SINES = 6
 F_LOW, F_HIGH = 0.05, 1.0  # Hz, the multisine band
+PROFILES = Path(__file__).with_name("profiles")  # shipped recorded-style motions (make_cueing.py)
 
 
 def sine(tau: float, axis: int, amplitude: float, period: float) -> list[float]:
@@ -40,10 +42,16 @@ def multisine(tau: float, table) -> list[float]:
     return np.sum(amp * np.sin(2.0 * math.pi * f * tau + phase), axis=-1).tolist()
 
 
+def profile_path(path: str) -> Path:
+    """``path`` if it names a file, else the shipped profile of that name in profiles/ (e.g. cueing.csv)."""
+    p = Path(path)
+    return p if p.is_file() or not path or p.name != path else PROFILES / path
+
+
 def read_pose_csv(path: str) -> np.ndarray:
     """A recorded motion: header line, then rows t, x, y, z, roll, pitch, yaw (s, m, rad), t strictly
     increasing, offsets from the work point. Raises ValueError/OSError with the row at fault."""
-    with open(path, newline="") as fh:
+    with open(profile_path(path), newline="") as fh:
         rows = list(csv.reader(fh))
     if len(rows) < 3:
         raise ValueError("needs a header line and at least two rows")
