@@ -24,11 +24,14 @@ from ..common.core import Core
 from ..common.ports import EULER, Port
 from ..common.rotation import wrap_angle
 from . import ekf
+from .bias_kf import BiasKF
 from .fuzzy import fuzzy_weight
 
+FILTERS = ("fuzzy_ekf", "bias_kf", "adaptive_bias_kf")
 MODES = ("thesis", "full")
 WEIGHTINGS = ("fixed", "thesis", "ratio")
 A3 = dict(shape=(3,), labels=EULER)
+V3 = dict(shape=(3,), labels=("x", "y", "z"))
 DEG = math.pi / 180.0
 Q_DEFAULT = (5e-7, 2e-7, 5e-7)  # rad² per step: Q/R = 0.05, 0.02, 0.05, tuned by benchmarks/tune_ekf.py
 
@@ -42,6 +45,9 @@ class FuzzyEKF(Core):
     """Attitude EKF fusing gyro rates (process) and the FK attitude (measurement), fuzzy-weighted Q, R."""
 
     PORTS = (
+        Port("filter", "parameter", "fuzzy_ekf (the thesis's, Euler state), bias_kf (Euler + gyro biases, noise from "
+             "the gyro and FK parameters) or adaptive_bias_kf (bias_kf with R by covariance matching)", type="String",
+             unit="", start="fuzzy_ekf"),
         Port("mode", "parameter", "F = I (thesis, eq. 3.14) or linearised (full)", type="String", unit="",
              start="thesis"),
         Port("weighting", "parameter", "Q/R weights: fixed (alpha = beta = 0), thesis (alpha = beta = fuzzy) "
@@ -57,6 +63,24 @@ class FuzzyEKF(Core):
         Port("theta_max", "parameter", "Pitch beyond which the Euler state is flagged singular", unit="rad",
              start=85.0 * DEG, display_unit="deg"),
         Port("meas_delay", "parameter", "Delay of att_meas (Ethernet), samples", type="Integer", unit="", start=0),
+        Port("arw", "parameter", "bias filters: gyro angle random walk N", unit="rad/s0.5", start=(0.05 * DEG,) * 3,
+             display_unit="deg/s0.5", min=0.0, **V3),
+        Port("bias_instability", "parameter", "bias filters: gyro bias instability B", unit="rad/s",
+             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/h", min=0.0, **V3),
+        Port("bias_corr_time", "parameter", "bias filters: correlation time of the bias instability", unit="s",
+             start=(20.0,) * 3, min=1e-3, **V3),
+        Port("rrw", "parameter", "bias filters: gyro rate random walk K", unit="rad/s1.5", start=(3e-4 * DEG,) * 3,
+             display_unit="deg/s1.5", min=0.0, **V3),
+        Port("bias_sigma0", "parameter", "bias filters: initial bias uncertainty (1 sigma)", unit="rad/s",
+             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/s", min=0.0, **V3),
+        Port("fk_error", "parameter", "bias filters: white FK attitude error (1 sigma), R = fk_error^2", unit="rad",
+             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
+        Port("fk_colour", "parameter", "bias filters: coloured FK error (1 sigma) of the shaping state", unit="rad",
+             start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
+        Port("fk_corr_time", "parameter", "bias filters: correlation time of the FK shaping state (0: no shaping "
+             "state)", unit="s", start=0.0, min=0.0),
+        Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s", start=2.0,
+             min=1e-3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
              labels=("x", "y", "z")),
         Port("att_meas", "input", "Forward-kinematics attitude", unit="rad", start=(0.0,) * 3, display_unit="deg",
@@ -68,12 +92,15 @@ class FuzzyEKF(Core):
         Port("innovation", "output", "Innovation z - x⁻, wrapped", unit="rad", start=(0.0,) * 3,
              display_unit="deg", **A3),
         Port("P_diag", "output", "Covariance diagonal", unit="rad2", start=(0.0,) * 3, **A3),
+        Port("bias_est", "output", "Estimated gyro bias (bias filters; 0 for fuzzy_ekf)", unit="rad/s",
+             start=(0.0,) * 3, **V3),
         Port("singular", "output", "|pitch| > theta_max: Euler kinematics limited", type="Boolean", unit="",
              start=False),
     )
 
     def _configure(self) -> None:
         p = self.p
+        self.require("filter", p["filter"] in FILTERS, f"must be one of {', '.join(FILTERS)}")
         self.require("mode", p["mode"] in MODES, f"must be one of {', '.join(MODES)}")
         self.require("weighting", p["weighting"] in WEIGHTINGS, f"must be one of {', '.join(WEIGHTINGS)}")
         self.require_nonnegative("Q", "P0", "meas_delay")
@@ -92,6 +119,7 @@ class FuzzyEKF(Core):
         self.e_prev = [0.0, 0.0, 0.0]
         self.started = False
         self.z_buffer = deque(maxlen=p["meas_delay"] + 1)
+        self.kf = None  # the bias filter, made at the rise of running (its Q is per step of the given dt)
         self.y = self._outputs(self._innovation(self.input_starts()[3:6]), [0.0] * 3, [0.0] * 3, False)
 
     def _innovation(self, z) -> list[float]:
@@ -99,7 +127,19 @@ class FuzzyEKF(Core):
         return [_wrap(z[0] - x[0]), _wrap(z[1] - x[1]), _wrap(z[2] - x[2])]
 
     def _outputs(self, innov, alpha, beta, singular: bool) -> np.ndarray:
-        return np.array(self.x + alpha + beta + innov + self.P.diagonal().tolist() + [float(singular)])
+        if self.kf is None:
+            P, bias = self.P.diagonal().tolist(), [0.0] * 3
+        else:
+            P, bias = self.kf.P.diagonal()[:3].tolist(), self.kf.x[3:6].tolist()
+        return np.array(self.x + alpha + beta + innov + P + bias + [float(singular)])
+
+    def _bias_kf(self, dt: float) -> BiasKF:
+        """The bias filter of the parameters, Q per step of dt (bias_kf.py)."""
+        p = self.p
+        q_bias = (p["rrw"] ** 2 + 2.0 * p["bias_instability"] ** 2 / p["bias_corr_time"]) * dt
+        return BiasKF(p["x0"], p["P0"], p["bias_sigma0"] ** 2, p["arw"] ** 2 * dt, q_bias, p["fk_error"] ** 2,
+                      p["fk_colour"] ** 2, p["fk_corr_time"],
+                      p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else 0.0, dt, self._cos_min)
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
@@ -112,6 +152,8 @@ class FuzzyEKF(Core):
         if not self.started:
             self.y = self._outputs(self._innovation(z), [0.0] * 3, [0.0] * 3, False)
             return self.y
+        if self.p["filter"] != "fuzzy_ekf":
+            return self._step_bias_kf(dt, u[0:3], z)
         rate, x = u[0:3], self.x
         x_pred, singular = ekf.predict_state(x, rate, dt, self._cos_min)
         F = ekf.process_jacobian(x, rate, dt, self._cos_min) if self.p["mode"] == "full" else None
@@ -124,6 +166,15 @@ class FuzzyEKF(Core):
         x_new, self.P, _ = ekf.update(x_pred, ekf.covariance_predict(self.P, F, q), innov, r)
         self.x = [_wrap(v) for v in x_new]
         self.y = self._outputs(innov, alpha, beta, singular)
+        return self.y
+
+    def _step_bias_kf(self, dt: float, rate, z) -> np.ndarray:
+        if self.kf is None:
+            self.kf = self._bias_kf(dt)
+        singular = self.kf.predict(rate, dt)
+        innov = self.kf.update(np.asarray(z), _wrap).tolist()
+        self.x = self.kf.x[:3].tolist()
+        self.y = self._outputs(innov, [0.0] * 3, [0.0] * 3, singular)
         return self.y
 
     def _weights(self, innov) -> tuple[list[float], list[float]]:

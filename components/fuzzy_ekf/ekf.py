@@ -35,6 +35,12 @@ def predict_state(x, u, T: float, cos_min: float):
     return [x[0] + T * (p + a * st / ct), x[1] + T * (q * cf - r * sf), x[2] + T * a / ct], singular
 
 
+def rate_matrix(phi: float, theta: float, cos_min: float):
+    """E(φ,θ) with [φ̇ θ̇ ψ̇]ᵀ = E·[p q r]ᵀ (eq. 3.1); returns (E, singular)."""
+    sf, cf, st, ct, singular = _trig(phi, theta, cos_min)
+    return np.array([[1.0, sf * st / ct, cf * st / ct], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]]), singular
+
+
 def process_jacobian(x, u, T: float, cos_min: float) -> np.ndarray:
     """F = I + T·∂(E(φ,θ)u)/∂x, analytic (the ψ column is zero)."""
     sf, cf, st, ct, _ = _trig(x[0], x[1], cos_min)
