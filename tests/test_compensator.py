@@ -148,12 +148,23 @@ def test_static_online_removes_a_constant_bias_exactly():
     np.testing.assert_allclose(col(Y_off, "att_gyro")[-1], ref, rtol=1e-12)
 
 
-def test_static_fixed_and_off():
+def test_static_offline_and_off():
     rates = np.tile(BIAS, (50, 1))
-    Y = run(Compensator(static_mode="fixed", bias_fixed=BIAS), rates, np.ones(50))
+    Y = run(Compensator(static_mode="offline", bias_offline=BIAS), rates, np.ones(50))
     assert np.max(np.abs(col(Y, "rate_comp"))) < 1e-15  # the rounding of the rate → volts → rate trip
     Y = run(Compensator(static_mode="off"), rates, np.ones(50))
     np.testing.assert_allclose(col(Y, "rate_comp"), rates, rtol=1e-13)
+
+
+def test_alignment_matrix_undoes_scale_and_misalignment_after_the_static_bias():
+    """Rates K·ω + b (K = diag(1 + ε)(I + M)): offline static b, then A = K⁻¹ gives ω back (1e-12 rad/s)."""
+    K = np.diag([1.02, 0.985, 1.01]) @ (np.eye(3) + np.array([[0, 5e-3, -3e-3], [-4e-3, 0, 6e-3], [2e-3, -5e-3, 0]]))
+    w = np.random.default_rng(3).normal(0.0, 0.3, (200, 3))
+    comp = Compensator(static_mode="offline", bias_offline=BIAS, align_matrix=np.linalg.inv(K), lowpass=False)
+    Y = run(comp, w @ K.T + BIAS, np.ones(200))
+    assert np.max(np.abs(col(Y, "rate_comp") - w)) < 1e-12
+    assert np.max(np.abs(col(run(Compensator(static_mode="offline", bias_offline=BIAS, lowpass=False),
+                                 w @ K.T + BIAS, np.ones(200)), "rate_comp") - w)) > 1e-3  # without A: K·ω
 
 
 # -- dynamic compensation ------------------------------------------------------------

@@ -14,9 +14,9 @@ from gyroalign_components.gyro.earth import EARTH_RATE, earth_rate_body, earth_r
 DEG = math.pi / 180.0
 DT = 0.01
 # Every error off except the Earth rate (and no filter): each test switches on what it checks.
-QUIET = dict(scale_factor_error=[0.0] * 3, bias=[0.0] * 3, misalignment=np.zeros((3, 3)), arw=[0.0] * 3,
-             bias_instability=[0.0] * 3, rrw=[0.0] * 3, temp_coeff=[0.0] * 3, emi_amplitude=[0.0] * 3,
-             filter_order=0)
+QUIET = dict(scale_factor_error=[0.0] * 3, bias=[0.0] * 3, bias_repeatability=[0.0] * 3,
+             misalignment=np.zeros((3, 3)), arw=[0.0] * 3, bias_instability=[0.0] * 3, rrw=[0.0] * 3,
+             temp_coeff=[0.0] * 3, emi_amplitude=[0.0] * 3, filter_order=0)
 FINE = dict(adc_bits=32)  # A/D step 1.2 nV ≈ 1.6e-9 rad/s: resolves the Earth rate
 
 
@@ -79,6 +79,23 @@ def test_earth_rate_at_taichung_level_and_heading_yaw_equivalence():
     # base x at azimuth H, plate yawed by ψ: the body x axis points at H − ψ
     w = earth_rate_body(earth_rate_level(L, 0.9).tolist(), 0.0, 0.0, 0.4)
     np.testing.assert_allclose(w, earth_rate_level(L, 0.5), atol=1e-19)
+
+
+def test_turn_on_bias_repeats_with_the_seed_and_spreads_by_its_repeatability():
+    """b_run = b_0 + σ_rep∘z per switch-on: the same seed gives the same bias (reset too), 400 seeds give
+    mean b_0 and SD σ_rep (within their sampling errors, 4σ), and σ_rep leaves the noise stream alone."""
+    b0, sig = np.array([0.5, -0.3, 0.2]) * DEG, np.array([0.1, 0.05, 0.2]) * DEG
+    runs = np.array([Gyro(bias=b0, bias_repeatability=sig, seed=s).bias_run for s in range(400)])
+    assert np.all(np.abs(runs.mean(axis=0) - b0) <= 4 * sig / math.sqrt(400))
+    assert np.all(np.abs(runs.std(axis=0, ddof=1) / sig - 1) <= 4 / math.sqrt(2 * 399))
+    g = Gyro(bias_repeatability=sig, seed=7)
+    first = g.bias_run
+    g.reset()
+    assert g.bias_run == first
+    u = np.zeros((200, 6))
+    a, b = run(Gyro(seed=3, bias=[0.0] * 3), u), run(Gyro(seed=3, bias=[0.0] * 3, bias_repeatability=[0.0] * 3), u)
+    offset = (Gyro(seed=3).bias_run - Gyro(seed=3).p["bias"]) * Gyro().sv
+    assert np.max(np.abs((a - b)[:, :3] - offset)) <= 2 * Gyro().lsb
 
 
 def test_gyro_senses_the_projected_earth_rate():

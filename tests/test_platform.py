@@ -170,6 +170,19 @@ def test_rate_true_integrates_to_the_true_attitude(scenario, axis):
     assert rel <= 1e-3 and err <= 1e-12
 
 
+def test_fk_of_the_command_is_the_theoretical_pose_and_encoder_fk_carries_the_servo_lag():
+    """fk_source = command: FK of the commanded joints returns the commanded pose (IK → FK, 1e-10 rad); the
+    encoders' FK lags it by the servos (tenths of a degree in pitch on the 10° sine); the truth is the same."""
+    prof = MotionProfile(scenario="pitch_sin", t_rest=0.5, t_ramp=1.5)
+    cmd = np.array([prof.pose((k + 1) * T)[0] for k in range(600)])
+    enc, _, _ = pitch_run(6.0)
+    com, _, _ = pitch_run(6.0, fk_source="command")
+    assert np.max(np.abs(com[:, 12:15] - cmd[:, 3:6])) < 1e-10
+    lag = np.sqrt(np.mean(np.degrees(enc[100:, 13] - cmd[100:, 4]) ** 2))
+    print(f"\nencoder FK − command pitch RMS {lag:.3f}°")
+    assert 0.1 < lag < 1.0 and np.array_equal(enc[:, :9], com[:, :9])
+
+
 STIFF = {"backlash": [0.0] * 6, "transmission_frequency": [1000.0] * 6, "mode_frequency": [200.0] * 3,
          "geometry_error": 0.0}  # a stiff, play-free, perfectly built machine
 

@@ -3,8 +3,10 @@
 Both stages work on the filtered rate x (the thesis filters first, step 3 of figs 3-1/3-2, and
 accumulates the filtered rates in step 4).
 
-- Static: subtract a bias b_s, either fixed or the mean of x over the rest window before the
-  motion starts (the work-point calibration of §3.2.1, done online).
+- Static: subtract a bias b_s, either ``offline`` — the mean rate error of a calibration made of
+  many rest runs beforehand (§3.2.1, §4.2: "many experiments ... the mean rate error of each gyro ...
+  subtracted"; gyroalign.static_calibration writes it) — or ``online``, the mean of x over this run's
+  rest window before the motion starts.
 - Dynamic 1 (fig. 3-1): the mean m_n of x over motion window n (N samples, one motion period)
   is the error subtracted during window n + 1 (a moving window).
 - Dynamic 2 (fig. 3-2), on the non-primary axes, an error slope s_n from window n; during window
@@ -21,21 +23,21 @@ accumulates the filtered rates in step 4).
 """
 from __future__ import annotations
 
-STATIC_MODES = ("off", "fixed", "online")
+STATIC_MODES = ("off", "offline", "online")
 DYN2_METHODS = ("endpoints", "window_means")
 
 
 class StaticCompensation:
-    """x − b_s with b_s = 0 (off), the fixed bias vector (fixed), or the running mean of x over
-    the calibration window (online; frozen when calibration ends)."""
+    """x − b_s with b_s = 0 (off), the calibration's bias vector (offline), or the running mean of x
+    over the calibration window (online; frozen when calibration ends)."""
 
-    def __init__(self, mode: str, bias_fixed):
+    def __init__(self, mode: str, bias_offline):
         self.mode = mode
-        self.bias_fixed = [float(b) for b in bias_fixed]
+        self.bias_offline = [float(b) for b in bias_offline]
         self.reset()
 
     def reset(self) -> None:
-        self.bias = list(self.bias_fixed) if self.mode == "fixed" else [0.0, 0.0, 0.0]
+        self.bias = list(self.bias_offline) if self.mode == "offline" else [0.0, 0.0, 0.0]
         self.total = [0.0, 0.0, 0.0]
         self.n = 0
 

@@ -3,7 +3,8 @@
 Per sample, in the thesis's order (§3.2.2 steps 2-5, §4.1):
     p_raw = (V − V_ref + C_comp)/SF                       (per axis, the thesis's code)
     p_filt: ÿ + 2ζω_n ẏ + ω_n² y = ω_n² p_raw, one RK4 step (filter.py); p_filt = p_raw if not lowpass
-    p_comp = p_filt − b_static − b_dyn1 − s_dyn2·(t − t̄)   (compensation.py)
+    x      = A·(p_filt − b_static)                        (static compensation, then the alignment A)
+    p_comp = x − b_dyn1 − s_dyn2·(t − t̄)                  (compensation.py)
     e ← e ⊗ exp(½ p_comp dt), renormalised; att_gyro = Z-Y-X Euler of e (eq. 2.21-2.26)
 
 ``running`` (SPEC §6) is latched at its first rise (the Ethernet trigger of §3.4): before it the
@@ -24,6 +25,7 @@ from .compensation import DYN2_METHODS, STATIC_MODES, DynamicCompensation, Stati
 from .filter import lowpass_rk4, rk4_stable
 
 SF_ADXRS150 = 0.0125 / (math.pi / 180.0)  # 12.5 mV/(°/s) in V/(rad/s)
+RATE_RANGE = 150.0 * math.pi / 180.0  # rad/s: the ADXRS150's range, the largest static bias it can have
 V3 = dict(shape=(3,), labels=AXES)
 
 
@@ -39,10 +41,13 @@ class Compensator(Core):
         Port("zeta", "parameter", "Low-pass damping ratio", start=(math.sqrt(0.5),) * 3, **V3),
         Port("lowpass", "parameter", "Low-pass filter on (off: the raw rate goes on, figs 4-1/4-2)", type="Boolean",
              unit="", start=True),
-        Port("static_mode", "parameter", "Static compensation: off, fixed (bias_fixed) or online (rest-window mean)",
-             type="String", unit="", start="online"),
-        Port("bias_fixed", "parameter", "Fixed static bias (static_mode = fixed)", unit="rad/s",
-             start=(0.0, 0.0, 0.0), **V3),
+        Port("static_mode", "parameter", "Static compensation: off, offline (bias_offline, from many rest runs) "
+             "or online (this run's rest-window mean)", type="String", unit="", start="online"),
+        Port("bias_offline", "parameter", "Static bias of the offline calibration (static_mode = offline)",
+             unit="rad/s", start=(0.0, 0.0, 0.0), min=-RATE_RANGE, max=RATE_RANGE, display_unit="deg/s", **V3),
+        Port("align_matrix", "parameter", "Alignment correction A applied to the statically compensated rate "
+             "(the inverse of the identified scale-factor and misalignment matrix; I = none)", unit="1",
+             shape=(3, 3), start=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), min=-2.0, max=2.0),
         Port("dyn1", "parameter", "Dynamic compensation 1 (moving-window mean) on", type="Boolean", unit="",
              start=False),
         Port("dyn2", "parameter", "Dynamic compensation 2 (window slope, non-primary axes) on", type="Boolean",
@@ -83,11 +88,12 @@ class Compensator(Core):
         self._wn = [float(w) for w in p["omega_n"]]
         self._zeta = [float(z) for z in p["zeta"]]
         self._e0 = tuple(float(v) for v in quat_from_euler(*p["att0"]))
+        self._align = None if np.array_equal(p["align_matrix"], np.eye(3)) else p["align_matrix"].tolist()
         self._dt_checked = None
 
     def reset(self) -> None:
         p = self.p
-        self.static = StaticCompensation(p["static_mode"], p["bias_fixed"])
+        self.static = StaticCompensation(p["static_mode"], p["bias_offline"])
         self.dynamic = DynamicCompensation(p["window"], p["primary_axis"], p["dyn1"], p["dyn2"], p["dyn2_method"],
                                             p["dyn_skip"])
         self.started = False
@@ -95,7 +101,7 @@ class Compensator(Core):
         self.e = self._e0
         raw = self._rate(self.input_starts())
         b = self.static.bias
-        comp = [raw[k] - b[k] for k in range(3)]
+        comp = self._aligned([raw[k] - b[k] for k in range(3)])
         self.y = np.array(raw + raw + comp + [float(a) for a in p["att0"]] + b + [0.0] * 6)
 
     def _rate(self, u) -> list[float]:
@@ -119,6 +125,14 @@ class Compensator(Core):
         self.yf = [lowpass_rk4(y, v, raw[k], wn[k], zeta[k], dt) for k, (y, v) in enumerate(self.yf)]
         return [yv[0] for yv in self.yf]
 
+    def _aligned(self, x) -> list[float]:
+        """A·x: the alignment correction (skipped for A = I, which leaves x bit for bit)."""
+        A = self._align
+        if A is None:
+            return x
+        return [A[0][0] * x[0] + A[0][1] * x[1] + A[0][2] * x[2], A[1][0] * x[0] + A[1][1] * x[1] + A[1][2] * x[2],
+                A[2][0] * x[0] + A[2][1] * x[1] + A[2][2] * x[2]]
+
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """Advance one sample with volts and running held over [t, t + dt]."""
         self.check_inputs(u)
@@ -128,7 +142,7 @@ class Compensator(Core):
         if u[3] > 0.5 and not self.started:
             self.started = True
             self.e = self._e0
-        x = self.static.apply(filt, calibrating=not self.started)
+        x = self._aligned(self.static.apply(filt, calibrating=not self.started))
         if self.started:
             comp, b1, s2 = self.dynamic.apply(x, dt)
         else:

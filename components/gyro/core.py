@@ -4,7 +4,7 @@ Per axis, in signal order (vectors are the three axes; ∘ is elementwise):
 
     ω_ib  = ω_true + R(φ,θ,ψ)ᵀ ω_ie                              true inertial rate (earth.py)
     ω_m   = (I + M) ω_ib                                          misalignment / cross-axis coupling
-    ω_s   = (1 + ε)∘ω_m + b_0 + k_T∘(T(t) − T_ref) + n_k          scale-factor error, fixed bias,
+    ω_s   = (1 + ε)∘ω_m + b_run + k_T∘(T(t) − T_ref) + n_k        scale-factor error, turn-on bias,
                                                                   thermal drift, random noise (noise.py)
     ω_c   = clip(ω_s, −ω_max, ω_max)                               sensor range
     y     = H(s)[ω_c] + a_EMI·|H(j2πf_EMI)|·sin(2πf_EMI t + ∠H)    analogue bandwidth, EMI (analog.py)
@@ -12,6 +12,7 @@ Per axis, in signal order (vectors are the three axes; ∘ is elementwise):
     v_amp = V_ref + G∘(v − V_ref)                                  amplifier
     volts = V_lo + Δ·clip(round((v_amp − V_lo)/Δ), 0, 2ⁿ − 1),  Δ = (V_hi − V_lo)/2ⁿ     A/D card
     T(t)  = T_amb + ΔT_self·(1 − exp(−t/τ_warm))                   temperature (warm-up self-heating)
+    b_run = b_0 + σ_rep∘z,  z ~ N(0, I) once per switch-on          turn-on bias (its own stream of the seed)
 
 Inputs are held over the step [t, t + dt] (zero-order hold: ω_s uses T(t) and
 the noise state at t); the outputs are the samples at t + dt. ``ideal`` turns
@@ -48,6 +49,9 @@ PORTS = (
     _vec("scale_factor", "nominal scale factor S", "V/(rad/s)", (SF_ADXRS150,) * 3),
     _vec("scale_factor_error", "relative scale-factor error ε", "1", (0.02, -0.015, 0.01)),
     _vec("bias", "fixed (turn-on) bias b_0, rate equivalent", "rad/s", (0.5 * DEG, -0.3 * DEG, 0.2 * DEG), "deg/s"),
+    Port("bias_repeatability", "parameter", "turn-on to turn-on bias repeatability σ_rep (SD of the per-run bias "
+         "about b_0, drawn from the seed at switch-on)", unit="rad/s", shape=(3,), start=(0.1 * DEG,) * 3,
+         display_unit="deg/s", labels=AXES, min=0.0, max=150.0 * DEG),
     Port("misalignment", "parameter", "misalignment / cross-axis matrix M (zero diagonal)", unit="1",
          shape=(3, 3), start=((0.0, 0.005, -0.003), (-0.004, 0.0, 0.006), (0.002, -0.005, 0.0))),
     Port("latitude", "parameter", "geographic latitude L (Earth-rate projection)", unit="rad",
@@ -111,7 +115,8 @@ class Gyro(Core):
         # constants of the step are plain float lists (one sample: cheaper than 3-element arrays).
         # (1 + ε)∘((I + M) ω) = SM·ω with SM = diag(1 + ε)(I + M)
         self.SM = np.eye(3) if ideal else (1.0 + p["scale_factor_error"])[:, None] * (np.eye(3) + p["misalignment"])
-        self.bias0 = (zero if ideal else p["bias"]).tolist()
+        self.bias0 = zero if ideal else p["bias"]
+        self.sigma_rep = zero if ideal else p["bias_repeatability"]
         self.k_T = (zero if ideal else p["temp_coeff"]).tolist()
         self.w_earth = [0.0] * 3 if ideal else earth_rate_level(p["latitude"], p["heading"]).tolist()
         emi_a = zero if ideal else p["emi_amplitude"]
@@ -152,7 +157,7 @@ class Gyro(Core):
         w_m = (self.SM @ np.array([u[0] + e[0], u[1] + e[1], u[2] + e[2]])).tolist()  # numpy's (BLAS) product
         dT = self.temperature(t) - self.p["temp_ref"]
         return [min(max(w + b + k * dT + ni, -r), r)
-                for w, b, k, ni, r in zip(w_m, self.bias0, self.k_T, n, self.rate_range)]
+                for w, b, k, ni, r in zip(w_m, self.bias_run, self.k_T, n, self.rate_range)]
 
     def _output(self, t: float, y: list) -> np.ndarray:
         """[volts, temperature] at t from the filtered rate y (adds EMI, amplifier, A/D)."""
@@ -168,6 +173,7 @@ class Gyro(Core):
     def reset(self) -> None:
         """Switch-on: RNG reseeded, bias-instability state stationary, filter at rest on the t = 0 input."""
         self.rng = np.random.default_rng(self.p["seed"])
+        self.bias_run = turn_on_bias(self.bias0, self.sigma_rep, self.p["seed"])
         self.noise.start(self.rng.standard_normal(3))
         w0 = self._sensed(0.0, self.input_starts().tolist(), self.noise.held())
         self.x = (w0 + [0.0] * 3 * (self.order - 1)) if self.order else []
@@ -190,3 +196,10 @@ class Gyro(Core):
             w_c = self.x[0:3]
         self.y = self._output(t + dt, w_c)
         return self.y
+
+
+def turn_on_bias(bias: np.ndarray, repeatability: np.ndarray, seed: int) -> list[float]:
+    """b_run = b_0 + σ_rep∘z, z ~ N(0, I) from the seed's own stream (SeedSequence([seed, 1])), so the
+    noise stream of the seed is the same whatever σ_rep is."""
+    z = np.random.default_rng([seed, 1]).standard_normal(3)
+    return (bias + repeatability * z).tolist()

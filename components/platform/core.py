@@ -33,6 +33,7 @@ TRUTH_TOL = 1e-13  # Newton step at which the real mechanism's pose counts as so
 MAX_CONDITION = 1e6  # a home-pose joint Jacobian worse than this is a singular geometry
 BACKLASH = (0.3e-3,) * 6  # m: play of screw, nut, couplings and joints of a lab machine
 TRANSMISSION_FREQUENCY = (4.0, 4.6, 5.3, 3.0, 3.5, 4.1)  # Hz: all different, so the load sides are not in sync
+FK_SOURCES = ("encoders", "command")
 MODE_AXES = (math.pi / 6, 0.0, math.pi / 6)  # rad: plate + payload principal axes turned 30° (roll), 30° (yaw)
 
 
@@ -74,6 +75,8 @@ class Platform(Core):
         Port("fk_tol", "parameter", "FK Newton tolerance on the step (m, rad)", "1", 1e-10),
         Port("fk_max_iter", "parameter", "FK Newton iteration limit", "", 20, type="Integer"),
         Port("fk_jacobian_step", "parameter", "FK forward-difference step of the numerical Jacobian", "1", 1e-7),
+        Port("fk_source", "parameter", "joint values the FK reads: encoders (the measured motor side) or "
+             "command (the commanded joints, the theoretical value)", "", "encoders", type="String"),
         Port("seed", "parameter", "seed of the real mechanism's geometry error", "", 0, type="Integer"),
         Port("pos_cmd", "input", "commanded plate position", "m", (0.0, 0.0, 0.50), shape=(3,),
              display_unit="mm", labels=("x", "y", "z")),
@@ -86,9 +89,9 @@ class Platform(Core):
         Port("rate_true", "output", "true body rates p q r, the mean over the step (they integrate to att_true)",
              "rad/s", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg/s", labels=("p", "q", "r")),
-        Port("pos_fk", "output", "plate position by forward kinematics of the measured joints", "m",
+        Port("pos_fk", "output", "plate position by forward kinematics of the joints fk_source names", "m",
              (0.0, 0.0, 0.50), shape=(3,), display_unit="mm", labels=("x", "y", "z")),
-        Port("att_fk", "output", "plate attitude by forward kinematics of the measured joints", "rad",
+        Port("att_fk", "output", "plate attitude by forward kinematics of the joints fk_source names", "rad",
              (0.0, 0.0, 0.0), shape=(3,), display_unit="deg", labels=EULER),
         Port("q_meas", "output", "measured (quantised) joint values", "m", (0.0,) * 6, shape=(6,),
              display_unit="mm", labels=JOINTS),
@@ -106,6 +109,7 @@ class Platform(Core):
                               "mode_frequency", "mode_damping", "transmission_frequency", "transmission_damping",
                               "transmission_travel", "fk_tol", "fk_max_iter", "fk_jacobian_step")
         self.require_nonnegative("geometry_error", "backlash")
+        self.require("fk_source", p["fk_source"] in FK_SOURCES, f"must be one of {', '.join(FK_SOURCES)}")
         self.require("leg_max", p["leg_max"] > p["leg_min"], f"must be > leg_min={p['leg_min']!r}")
         self.nominal = three_rail(p["rail_radius"], p["rail_direction"], p["rail_half_length"], p["joint_radius"])
         self.home = [0.0, 0.0, p["home_height"], 0.0, 0.0, 0.0]
@@ -157,7 +161,7 @@ class Platform(Core):
         self.eta, self.eta_dot = [0.0] * 3, [0.0] * 3
         self.X_fk = self.X_fk_prev = list(self.home)
         self.R_prev = self._true_rotation()
-        self.y = self._outputs(*self._measure(), saturated=False, dt=0.0)
+        self.y = self._outputs(*self._measure(self.q), saturated=False, dt=0.0)
 
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float).tolist()
@@ -170,7 +174,7 @@ class Platform(Core):
         self.q, self.qdot, stopped = self.servo.advance(self.q, self.qdot, q_sat)
         self.q_load, qdot_load = self.transmission.advance(self.q, self.qdot)
         self._mechanism(u, qdot_load, dt)
-        self.y = self._outputs(*self._measure(), saturated=q_sat != q_cmd or stopped, dt=dt)
+        self.y = self._outputs(*self._measure(q_sat), saturated=q_sat != q_cmd or stopped, dt=dt)
         return self.y
 
     def _mechanism(self, u: list, qdot_load: list, dt: float) -> None:
@@ -194,12 +198,14 @@ class Platform(Core):
         self.eta, self.eta_dot = [n[0] for n in new], [n[1] for n in new]
         self.delta = _times3(V, self.eta)
 
-    def _measure(self):
-        """Quantised motor-side joints (the encoders) and their nominal FK, started from the linear
-        extrapolation of the last two good FK poses (after a failure, from the last good pose)."""
+    def _measure(self, q_cmd):
+        """Quantised motor-side joints (the encoders) and the nominal FK of them (fk_source = encoders) or of
+        the commanded joints q_cmd (command), started from the linear extrapolation of the last two good FK
+        poses (after a failure, from the last good pose)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
+        q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
         X0 = [2.0 * a - b for a, b in zip(self.X_fk, self.X_fk_prev)]
-        X, it, ok = self.fk.solve(q_meas, X0)
+        X, it, ok = self.fk.solve(q_fk, X0)
         self.X_fk_prev, self.X_fk = self.X_fk, (X if ok else self.X_fk)
         return q_meas, it, ok
 
