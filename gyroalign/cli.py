@@ -49,22 +49,98 @@ def cmd_simulate(sub) -> None:
                    help="Gauss-Seidel in data-flow order (default) or Jacobi")
     p.add_argument("--output", "-o", type=Path, help="CSV file (default: results/<scenario>.csv here)")
     p.add_argument("--ssv", type=Path, action="append", help="extra parameter set (names component.variable)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="one parameter, after the .ssv sets (repeatable; NAME like gyro.arw[1], or gyro.arw[*] "
+                        "for every element)")
+    p.add_argument("--print-score", action="store_true",
+                   help="print RMS / max / drift of every attitude estimate against the truth")
 
     def run(args) -> int:
-        from . import master
+        from . import batch, master
 
         out = args.output
         if out is None:  # default: results/<scenario>.csv in the current folder, created if need be
             out = Path("results") / f"{Path(str(args.scenario)).stem}.csv"
             out.parent.mkdir(exist_ok=True)
         try:
-            r = master.simulate(args.scenario, stop_time=args.stop_time, master=args.master, output=out,
-                                ssv=args.ssv)
-        except master.SimulationError as e:
+            sets = dict(batch.parse_set(t) for t in args.sets)
+            with master.System(args.scenario) as s:
+                names = batch.expand(sets, s.parameter_names())
+                r = s.simulate(args.stop_time, args.master, out, ssv=args.ssv,
+                               parameters={n: v for given, v in sets.items() for n in names[given]})
+        except (master.SimulationError, batch.BatchError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
         print(f"{len(r) - 1} steps, {len(r.dtype.names) - 1} signals -> {out}")
+        if args.print_score:
+            print(score_table(batch.score_row(r)))
         return 0
+
+    p.set_defaults(func=run)
+
+
+def score_table(scores: dict) -> str:
+    """The scores of ``batch.score_row`` as a text table: one line per estimate, roll / pitch / yaw."""
+    from . import batch
+
+    lines = [f"{'estimate':<9} {'RMS (deg)':<28} {'max |e| (deg)':<28} drift (deg/min)"]
+    for est in batch.ESTIMATES:
+        cols = [" / ".join(f"{scores[f'{est}.{stat}.{a}']:.4g}" for a in ("roll", "pitch", "yaw"))
+                for stat in batch.STATS]
+        lines.append(f"{est:<9} {cols[0]:<28} {cols[1]:<28} {cols[2]}")
+    return "\n".join(lines)
+
+
+def cmd_sweep(sub) -> None:
+    """sweep: a batch of co-simulations on Dask (parameters × seeds × experiments), table + plot in a folder."""
+    from . import experiments
+
+    p = sub.add_parser("sweep", help="batch co-simulation: parameter sweep / Monte Carlo on Dask")
+    p.add_argument("experiments", nargs="+", metavar="EXPERIMENT",
+                   help=f"experiment(s) ({', '.join(experiments.EXPERIMENTS)}) or .ssp paths")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=V1,V2,…",
+                   help="a swept parameter and its values (repeatable; gyro.arw[*] sets every element)")
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--grid", dest="zip", action="store_false", help="cross the --set lists (default)")
+    how.add_argument("--zip", dest="zip", action="store_true", help="take the --set lists together")
+    p.add_argument("--seeds", help="seeds, e.g. 1-20 or 1,3,5: gyro, platform and motion seed each "
+                                   "(default: the experiment's own)")
+    p.add_argument("--stop-time", type=float, help="s (default: the experiment's)")
+    p.add_argument("--master", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
+    p.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a local cluster")
+    p.add_argument("--signals", nargs="+", metavar="NAME", help="also write these signals per run "
+                                                                 "(signals/<key>.parquet)")
+    p.add_argument("--output", "-o", type=Path, required=True,
+                   help="folder: runs.csv, runs.parquet, summary.png; rerunning into it skips the runs done")
+
+    def run(args) -> int:
+        from . import batch, master
+
+        try:
+            values = {}
+            for text in args.sets:
+                name, value = batch.parse_set(text)
+                values[name] = [batch.parse_value(v) for v in value.split(",")]
+            seeds = batch.parse_seeds(args.seeds) if args.seeds else None
+            runs = batch.plan(args.experiments, grid=None if args.zip else values, zipped=values if args.zip else None,
+                              seeds=seeds, stop_time=args.stop_time, master_name=args.master)
+        except (master.SimulationError, batch.BatchError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        recorded = batch.read_journal(args.output)
+        done = sum(recorded.get(r.key, {}).get("status") == "ok" for r in runs)
+        print(f"{len(runs)} runs, {done} of them done already in {args.output}")
+        table = batch.run(runs, args.output, args.signals, args.workers, args.scheduler)
+        failed = table[table["status"] != "ok"]
+        for _, row in failed.head(5).iterrows():
+            print(f"failed: {row['key']}: {row['error']}", file=sys.stderr)
+        swept = batch.swept_names(runs) or ["experiment"]
+        rms = [f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]
+        print(table.groupby(swept, dropna=False)[rms].agg(["mean", "std"]).to_string(float_format="%.4g"))
+        print(f"{len(table) - len(failed)} ok, {len(failed)} failed -> {args.output}/runs.csv, runs.parquet, "
+              "summary.png")
+        return 1 if len(failed) else 0
 
     p.set_defaults(func=run)
 
@@ -109,7 +185,7 @@ def cmd_main(sub) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [cmd_validate, cmd_simulate, cmd_figures, cmd_main]
+COMMANDS = [cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main]
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,377 @@
+"""Batch co-simulation: parameter sweeps and Monte Carlo of the SSP system on dask.distributed.
+
+A batch (``plan``) is every combination of the ``grid`` values (crossed) with each position of the
+``zipped`` lists (taken together), times the seeds, times the experiments. Parameters are SSP names
+``component.variable`` (``gyro.arw[1]``, ``fuzzy_ekf.weighting``); ``name[*]`` sets every element
+of a vector to the same value. A seed ``s`` sets gyro, platform and motion-profile seeds to ``s``;
+a triple sets them to (gyro, platform, motion).
+
+``run`` co-simulates each run through the FMUs on a Dask cluster: a LocalCluster of single-threaded
+worker processes (one per core by default) or the scheduler at ``scheduler`` (its workers must see
+the same files). Each worker keeps one loaded ``master.System`` per scenario for all its runs (the
+FMUs are unpacked and loaded once). A run that fails — a bad parameter value, an FMU error, a
+crashed worker — becomes a row with status ``error`` and its message; the others go on.
+
+The table: one row per run — ``experiment``, the swept parameters, the seeds, ``status``,
+``error``, ``<estimate>.<rms|max|drift>.<axis>`` of every attitude estimate against the truth
+(gyroalign/scoring.py: RMS and max |e| in °, drift in °/min) and ``wall_s``. With an output folder
+each finished row is appended to ``runs.jsonl`` as it arrives; a rerun into that folder skips the
+runs already there with status ok (the key: a hash of the run and the FMUs' GUIDs). At the end:
+``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``, ``signals/<key>.parquet`` per run.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import itertools
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from gyroalign_components.common.ports import EULER
+
+from . import experiments, master, progress, scoring
+from .files import atomic_write, replacing
+
+SEEDS = ("gyro.seed", "platform.seed", "motion_profile.seed")
+ESTIMATES = {"gyro": "compensator.att_gyro", "fk": "platform.att_fk", "ekf": "fuzzy_ekf.att_est"}
+STATS = ("rms", "max", "drift")
+SCORED = ["motion_profile.running"] + [f"{f}[{i}]" for f in (scoring.TRUTH, *ESTIMATES.values()) for i in (1, 2, 3)]
+JOURNAL, TABLE_CSV, TABLE_PARQUET, SUMMARY, SIGNALS = "runs.jsonl", "runs.csv", "runs.parquet", "summary.png", "signals"
+
+
+class BatchError(ValueError):
+    """The batch cannot be planned as asked (unknown parameter, lists of unequal length, …)."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One co-simulation of a batch. ``swept``: (name as given, value) pairs; ``values``: the scalar
+    parameters handed to the master (the swept ones expanded, then the seeds)."""
+
+    experiment: str
+    swept: tuple
+    seeds: tuple | None  # (gyro, platform, motion) or None: the experiment's own
+    stop_time: float | None
+    master_name: str
+    values: tuple
+    guids: tuple  # ((component, FMU GUID), …) of the system planned on
+    key: str
+
+    def row(self) -> dict:
+        """The run's identity columns."""
+        seeds = dict(zip(SEEDS, self.seeds)) if self.seeds else dict.fromkeys(SEEDS)
+        return {"key": self.key, "experiment": self.experiment, **dict(self.swept), **seeds}
+
+
+def run_key(experiment: str, values: dict, stop_time, master_name: str, guids: dict) -> str:
+    """Hash of what determines a run's result: experiment, scalar parameters, stop time, master, FMU GUIDs."""
+    doc = {"experiment": experiment, "values": sorted((k, repr(v)) for k, v in values.items()),
+           "stop_time": repr(stop_time), "master": master_name, "guids": sorted(guids.items())}
+    return hashlib.sha256(json.dumps(doc).encode()).hexdigest()[:16]
+
+
+def expand(names, known: list[str]) -> dict:
+    """Given name -> the scalar SSP names it sets (``name[*]``: every element); BatchError naming
+    the close known names for an unknown one."""
+    out = {}
+    for name in names:
+        if name.endswith("[*]"):
+            out[name] = [k for k in known if k.startswith(name[:-2])]
+        else:
+            out[name] = [name] if name in known else []
+        if not out[name]:
+            hint = master.suggest(name.removesuffix("[*]"), known)
+            if name.removesuffix("[*]") + "[1]" in known:
+                hint += f" (or {name}[*] for every element)"
+            raise BatchError(f"unknown parameter {name!r}{hint}")
+    return out
+
+
+def _as_list(v) -> list:
+    return list(v) if isinstance(v, (list, tuple, np.ndarray, range)) else [v]
+
+
+def points(grid: dict | None = None, zipped: dict | None = None) -> list[dict]:
+    """Every combination of the ``grid`` values (crossed) with each position of the ``zipped``
+    lists (all of one length): a list of {name: value}."""
+    grid = {k: _as_list(v) for k, v in (grid or {}).items()}
+    zipped = {k: _as_list(v) for k, v in (zipped or {}).items()}
+    if len({len(v) for v in zipped.values()}) > 1:
+        raise BatchError("zipped lists of unequal length: " + ", ".join(f"{k} ({len(v)})" for k, v in zipped.items()))
+    both = set(grid) & set(zipped)
+    if both:
+        raise BatchError(f"{sorted(both)[0]!r} is both in the grid and in the zipped lists")
+    crossed = [dict(zip(grid, vs)) for vs in itertools.product(*grid.values())]
+    together = [dict(zip(zipped, vs)) for vs in zip(*zipped.values())] if zipped else [{}]
+    return [{**g, **z} for g in crossed for z in together]
+
+
+def _seed_triple(s) -> tuple:
+    if isinstance(s, (int, np.integer)):
+        return (int(s),) * 3
+    if len(s) != 3:
+        raise BatchError(f"seed {s!r}: an int or a (gyro, platform, motion) triple")
+    return tuple(int(x) for x in s)
+
+
+def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict | None = None, seeds=None,
+         stop_time: float | None = None, master_name: str = "gauss-seidel") -> list[Run]:
+    """The runs of a sweep: experiment(s) (names or .ssp paths) × grid/zipped points × seeds."""
+    exps = [experiment] if isinstance(experiment, (str, os.PathLike)) else list(experiment)
+    pts = points(grid, zipped)
+    seed_list = [None] if seeds is None else [_seed_triple(s) for s in seeds]
+    runs = []
+    for exp in map(str, exps):
+        with master.System(exp) as s:
+            known, guids = s.parameter_names(), s.guids
+        names = expand(pts[0], known)
+        clash = sorted({n for ns in names.values() for n in ns} & set(SEEDS)) if seeds is not None else []
+        if clash:
+            raise BatchError(f"{clash[0]} is swept and also set by seeds")
+        for pt in pts:
+            for sd in seed_list:
+                values = {n: v for given, v in pt.items() for n in names[given]}
+                values.update(zip(SEEDS, sd or ()))
+                key = run_key(exp, values, stop_time, master_name, guids)
+                runs.append(Run(exp, tuple(pt.items()), sd, stop_time, master_name, tuple(values.items()),
+                                tuple(sorted(guids.items())), key))
+    seen = set()
+    for r in runs:
+        if r.key in seen:
+            raise BatchError(f"run {r.row()} appears twice")
+        seen.add(r.key)
+    return runs
+
+
+def parse_value(text: str):
+    """A command-line value: an int, else a float, else the text itself (the master converts it to
+    the FMU variable's type)."""
+    for typ in (int, float):
+        try:
+            return typ(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_set(text: str) -> tuple[str, str]:
+    """``name=value`` -> (name, value text); BatchError otherwise."""
+    name, eq, value = text.partition("=")
+    if not eq or not name.strip():
+        raise BatchError(f"--set {text!r}: expected component.variable=value")
+    return name.strip(), value.strip()
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``1-20``, ``1,3,5``, ``1-3,7`` -> the seeds."""
+    out = []
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            out += list(range(int(lo), int(hi) + 1)) if dash else [int(lo)]
+        except ValueError:
+            raise BatchError(f"--seeds {text!r}: expected integers and ranges such as 1-20,25") from None
+    return out
+
+
+# ---- one run, on a worker ------------------------------------------------------------------------
+
+_SYSTEMS: dict = {}  # scenario -> master.System: this process's loaded systems, kept across runs
+
+
+def _system(run: Run) -> master.System:
+    """This process's loaded system of ``run``'s scenario, reloaded if its FMUs changed since."""
+    s = _SYSTEMS.get(run.experiment)
+    if s is None or tuple(sorted(s.guids.items())) != run.guids:
+        if s is not None:
+            s.close()
+        s = _SYSTEMS[run.experiment] = master.System(run.experiment)
+        if tuple(sorted(s.guids.items())) != run.guids:
+            raise master.SimulationError("the FMUs changed since the batch was planned (rebuilt?): plan it again")
+    return s
+
+
+def score_row(r: np.ndarray) -> dict:
+    """``<estimate>.<stat>.<axis>`` of every estimate in ESTIMATES against the truth (scoring.score)."""
+    out = {}
+    for est, field in ESTIMATES.items():
+        sc = scoring.score(r, field)
+        for stat in STATS:
+            out.update({f"{est}.{stat}.{axis}": float(x) for axis, x in zip(EULER, getattr(sc, stat))})
+    return out
+
+
+def execute(run: Run, signals: list[str] | None = None, signal_dir: str | None = None) -> dict:
+    """Co-simulate ``run`` on this process's loaded system: its row, status ``ok`` with the scores or
+    ``error`` with the message. ``signals`` (with ``signal_dir``): written to ``<key>.parquet`` there."""
+    t0 = time.perf_counter()
+    row = {**run.row(), "status": "ok", "error": ""}
+    try:
+        record = list(dict.fromkeys(SCORED + list(signals or ())))
+        r = _system(run).simulate(run.stop_time, run.master_name, record=record, parameters=dict(run.values),
+                                  progress=False)
+        row.update(score_row(r))
+        if signals:
+            table = pd.DataFrame({n: r[n] for n in ["time", *signals]})
+            with replacing(Path(signal_dir) / f"{run.key}.parquet") as tmp:
+                table.to_parquet(tmp, index=False)
+    except Exception as e:  # the run failed: recorded, the batch goes on
+        row.update(status="error", error=f"{type(e).__name__}: {e}")
+    row["wall_s"] = time.perf_counter() - t0
+    row["pid"] = os.getpid()
+    return row
+
+
+# ---- the batch -----------------------------------------------------------------------------------
+
+def default_workers() -> int:
+    """One worker process per core this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def client(workers: int | None = None, scheduler: str | None = None):
+    """A dask.distributed Client: of the scheduler at ``scheduler``, or of a LocalCluster of ``workers``
+    single-threaded worker processes (default: one per core; a crashed run is retried once)."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as c:
+            yield c
+        return
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                         dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
+        yield c
+
+
+def read_journal(out: Path) -> dict:
+    """key -> row of the runs recorded in ``out``/runs.jsonl (a line cut short by an interruption is skipped)."""
+    rows = {}
+    path = Path(out) / JOURNAL
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            with contextlib.suppress(json.JSONDecodeError):
+                row = json.loads(line)
+                rows[row["key"]] = row
+    return rows
+
+
+def _json(v):
+    return v.item() if isinstance(v, np.generic) else str(v)
+
+
+def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str] | None = None,
+        workers: int | None = None, scheduler: str | None = None, show_progress: bool | None = None) -> pd.DataFrame:
+    """Co-simulate ``runs`` on Dask (see the module doc); the table, one row per run in ``runs``' order.
+    ``out``: the folder for the journal (resume), the table, the summary plot and the signal files."""
+    out = Path(out) if out is not None else None
+    if signals and out is None:
+        raise BatchError("signals need an output folder")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    done = {k: row for k, row in (read_journal(out) if out else {}).items() if row.get("status") == "ok"}
+    todo = [r for r in runs if r.key not in done]
+    rows = dict(done)
+    if todo:
+        signal_dir = str(out / SIGNALS) if signals else None
+        if signal_dir:
+            os.makedirs(signal_dir, exist_ok=True)
+        from dask.distributed import as_completed
+
+        with client(workers, scheduler) as c, \
+                (open(out / JOURNAL, "a") if out else contextlib.nullcontext()) as journal:
+            futures = {c.submit(execute, r, signals, signal_dir, key=f"gyroalign-run-{r.key}"): r for r in todo}
+            for fut in progress.bar(as_completed(futures), total=len(todo), desc="runs", enabled=show_progress):
+                try:
+                    row = fut.result()
+                except Exception as e:  # the worker died under it (KilledWorker) or the cluster went away
+                    row = {**futures[fut].row(), "status": "error", "error": f"{type(e).__name__}: {e}"}
+                fut.release()
+                rows[row["key"]] = row
+                if journal:
+                    journal.write(json.dumps(row, default=_json) + "\n")
+                    journal.flush()
+    table = pd.DataFrame([rows[r.key] for r in runs], columns=_columns(runs))
+    table[list(SEEDS)] = table[list(SEEDS)].astype("Int64")  # missing (the experiment's own seeds) stays empty
+    if out is not None:
+        atomic_write(out / TABLE_CSV, table.to_csv(index=False))
+        buf = io.BytesIO()
+        table.to_parquet(buf, index=False)
+        atomic_write(out / TABLE_PARQUET, buf.getvalue())
+        atomic_write(out / SUMMARY, summary_plot(table, swept_names(runs)))
+    return table
+
+
+def swept_names(runs: list[Run]) -> list[str]:
+    """The swept parameter names (as given), in order of first appearance."""
+    return list(dict.fromkeys(n for r in runs for n, _ in r.swept))
+
+
+def _columns(runs: list[Run]) -> list[str]:
+    scores = [f"{e}.{s}.{a}" for e in ESTIMATES for s in STATS for a in EULER]
+    return ["key", "experiment", *swept_names(runs), *SEEDS, "status", "error", *scores, "wall_s", "pid"]
+
+
+def sweep(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict | None = None, seeds=None,
+          stop_time: float | None = None, master_name: str = "gauss-seidel", **run_options) -> pd.DataFrame:
+    """``run(plan(…))``: the table of a sweep (``run_options``: out, signals, workers, scheduler, show_progress)."""
+    return run(plan(experiment, grid, zipped, seeds, stop_time, master_name), **run_options)
+
+
+# ---- the summary plot ----------------------------------------------------------------------------
+
+def summary_plot(table: pd.DataFrame, swept: list[str], stat: str = "rms") -> bytes:
+    """PNG: ``stat`` of each estimate against the first swept parameter (else the experiment), one
+    panel per axis; a line per estimate (and value of the other swept parameters), its points the
+    mean over the seeds, the bars their min … max."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = swept[0] if swept else "experiment"
+    ok = table[table["status"] == "ok"]
+    others = [c for c in swept[1:] + (["experiment"] if swept else []) if ok[c].nunique(dropna=False) > 1]
+    numeric = pd.api.types.is_numeric_dtype(ok[x]) if len(ok) else False
+    levels = sorted(ok[x].unique()) if numeric else list(dict.fromkeys(ok[x]))
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4), sharex=True)
+    for j, axis in enumerate(EULER):
+        ax = axs[j]
+        for est in ESTIMATES:
+            col = f"{est}.{stat}.{axis}"
+            for other, g in ok.groupby(others, sort=False, dropna=False) if others else [((), ok)]:
+                s = g.groupby(x, sort=False)[col].agg(["mean", "min", "max"]).reindex(
+                    [v for v in levels if v in set(g[x])])
+                pos = s.index.to_numpy(dtype=float) if numeric else [levels.index(v) for v in s.index]
+                other = other if isinstance(other, tuple) else (other,)
+                label = " ".join([est, *(f"{c}={v}" for c, v in zip(others, other))])
+                ax.errorbar(pos, s["mean"], yerr=[s["mean"] - s["min"], s["max"] - s["mean"]], marker="o",
+                            capsize=3, label=label)
+        ax.set_title(axis)
+        ax.set_xlabel(x)
+        if stat != "drift":
+            ax.set_yscale("log")
+        if not numeric:
+            ax.set_xticks(range(len(levels)), [str(v) for v in levels], rotation=30)
+        elif levels and min(levels) > 0 and max(levels) > 10 * min(levels):
+            ax.set_xscale("log")
+    axs[0].set_ylabel(f"{stat} error against truth ({'°/min' if stat == 'drift' else '°'})")
+    axs[-1].legend(fontsize=7)
+    failed = len(table) - len(ok)
+    fig.suptitle(f"{len(ok)} runs" + (f", {failed} failed (not drawn)" if failed else "")
+                 + ("; bars: min … max over the seeds" if table["gyro.seed"].notna().any() else ""))
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
