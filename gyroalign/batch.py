@@ -266,6 +266,14 @@ def read_journal(out: Path) -> dict:
     return rows
 
 
+def _journal(out: Path):
+    """``out``/runs.jsonl opened for appending, on a line of its own (after a line cut short)."""
+    f = open(out / JOURNAL, "a+")
+    if f.tell() and (f.seek(f.tell() - 1), f.read(1))[1] != "\n":
+        f.write("\n")
+    return f
+
+
 def _json(v):
     return v.item() if isinstance(v, np.generic) else str(v)
 
@@ -288,8 +296,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
             os.makedirs(signal_dir, exist_ok=True)
         from dask.distributed import as_completed
 
-        with client(workers, scheduler) as c, \
-                (open(out / JOURNAL, "a") if out else contextlib.nullcontext()) as journal:
+        with client(workers, scheduler) as c, (_journal(out) if out else contextlib.nullcontext()) as journal:
             futures = {c.submit(execute, r, signals, signal_dir, key=f"gyroalign-run-{r.key}"): r for r in todo}
             for fut in progress.bar(as_completed(futures), total=len(todo), desc="runs", enabled=show_progress):
                 try:

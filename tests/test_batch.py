@@ -1,0 +1,119 @@
+"""Batch co-simulation on Dask: equal to serial runs bit for bit, failed runs recorded, resume,
+``--set`` equal to an .ssv, name suggestions (short runs: the motion starts at 5 s)."""
+import json
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from gyroalign import batch, cli, master, ssp_build
+
+T = 6.0  # s: 1 s of scored motion after the 5 s rest
+SCORES = [f"{e}.{s}.{a}" for e in batch.ESTIMATES for s in batch.STATS for a in ("roll", "pitch", "yaw")]
+
+
+@pytest.fixture(scope="module")
+def pitch(tmp_path_factory):
+    return ssp_build.build_system(tmp_path_factory.mktemp("build")) / "pitch_sin.ssp"
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+def test_a_two_worker_batch_equals_serial_runs_bit_for_bit(pitch, tmp_path):
+    runs = batch.plan(pitch, grid={"gyro.arw[*]": [0.001, 0.003]}, seeds=[1, 2], stop_time=T)
+    assert [dict(r.values)["gyro.arw[3]"] for r in runs] == [0.001, 0.001, 0.003, 0.003]
+    signals = ["fuzzy_ekf.att_est[2]", "gyro.volts[1]"]
+    table = batch.run(runs, tmp_path, signals=signals, workers=2)
+    assert list(table["status"]) == ["ok"] * 4
+    assert table["ekf.rms.pitch"].nunique() == 4  # parameters and seeds reached the FMUs
+    for run, (_, row) in zip(runs, table.iterrows()):
+        serial = master.simulate(pitch, stop_time=T, parameters=dict(run.values), progress=False)
+        assert [row[c] for c in SCORES] == list(batch.score_row(serial).values())
+        saved = pd.read_parquet(tmp_path / "signals" / f"{run.key}.parquet")
+        assert all(np.array_equal(saved[n].to_numpy(), serial[n]) for n in ["time", *signals])
+    on_disk = pd.read_parquet(tmp_path / "runs.parquet")
+    assert on_disk[SCORES].equals(table[SCORES])
+    assert pd.read_csv(tmp_path / "runs.csv")[SCORES].equals(table[SCORES])  # repr'd floats read back exactly
+
+
+def test_a_failed_run_is_recorded_and_the_others_finish(pitch, scheduler):
+    runs = batch.plan(pitch, grid={"gyro.adc_bits": [16, "sixteen"]}, seeds=[1, 2], stop_time=T)
+    table = batch.run(runs, scheduler=scheduler)
+    assert list(table["status"]) == ["ok", "ok", "error", "error"]
+    assert table["error"].iloc[2].startswith("SimulationError: gyro: initialisation failed")
+    assert "gyro.adc_bits='sixteen'" in table["error"].iloc[3]
+    assert table[SCORES].iloc[:2].notna().all().all() and table[SCORES].iloc[2:].isna().all().all()
+
+
+def test_a_rerun_after_an_interruption_computes_only_the_missing_runs(pitch, scheduler, tmp_path):
+    runs = batch.plan(pitch, zipped={"gyro.arw[1]": [0.001, 0.002, 0.003, 0.004]}, seeds=[3], stop_time=T)
+    full = batch.run(runs, tmp_path, scheduler=scheduler)
+    journal = tmp_path / "runs.jsonl"
+    lines = journal.read_text().splitlines(keepends=True)
+    assert len(lines) == 4
+    kept = [json.loads(line)["key"] for line in lines[:2]]
+    journal.write_text("".join(lines[:2]) + lines[2][:40])  # interrupted while writing the third
+    again = batch.run(runs, tmp_path, scheduler=scheduler)
+    recomputed = [json.loads(line)["key"] for line in journal.read_text().splitlines()[3:]]
+    assert sorted(recomputed) == sorted(set(full["key"]) - set(kept))
+    assert again[SCORES].equals(full[SCORES])
+    assert again.loc[again["key"].isin(kept), "wall_s"].equals(full.loc[full["key"].isin(kept), "wall_s"])
+    assert batch.run(runs, tmp_path, scheduler="tcp://no-scheduler:1")["key"].equals(full["key"])  # all done
+
+
+def _ssv(path, name, value):
+    path.write_text('<?xml version="1.0" encoding="UTF-8"?>\n<ssv:ParameterSet version="1.0" name="x" '
+                    'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"><ssv:Parameters>'
+                    f'<ssv:Parameter name="{name}"><ssv:Real value="{value}"/></ssv:Parameter>'
+                    '</ssv:Parameters></ssv:ParameterSet>\n')
+    return path
+
+
+def test_set_on_simulate_equals_the_same_value_through_an_ssv_bit_for_bit(pitch, tmp_path):
+    common = ["simulate", str(pitch), "--stop-time", "1"]
+    assert cli.main(common + ["--set", "gyro.arw[2]=0.004", "-o", str(tmp_path / "set.csv")]) == 0
+    ssv = _ssv(tmp_path / "p.ssv", "gyro.arw[2]", 0.004)
+    assert cli.main(common + ["--ssv", str(ssv), "-o", str(tmp_path / "ssv.csv")]) == 0
+    assert cli.main(common + ["-o", str(tmp_path / "default.csv")]) == 0
+    assert (tmp_path / "set.csv").read_bytes() == (tmp_path / "ssv.csv").read_bytes()
+    assert (tmp_path / "set.csv").read_bytes() != (tmp_path / "default.csv").read_bytes()
+
+
+def test_sweep_zips_the_set_lists_from_the_command_line(pitch, scheduler, tmp_path):
+    rc = cli.main(["sweep", str(pitch), "--set", "gyro.arw[1]=0.001,0.003", "--set", "fuzzy_ekf.weighting=fixed,ratio",
+                   "--zip", "--seeds", "4", "--stop-time", str(T), "--scheduler", scheduler, "-o", str(tmp_path)])
+    assert rc == 0
+    table = pd.read_parquet(tmp_path / "runs.parquet")
+    assert list(zip(table["gyro.arw[1]"], table["fuzzy_ekf.weighting"])) == [(0.001, "fixed"), (0.003, "ratio")]
+    assert list(table["gyro.seed"]) == [4, 4]
+
+
+def test_grids_cross_lists_zip_and_seeds_expand():
+    assert len(batch.points({"a": [1, 2, 3], "b": [4, 5]})) == 6
+    assert batch.points(zipped={"a": [1, 2], "b": [4, 5]}) == [{"a": 1, "b": 4}, {"a": 2, "b": 5}]
+    assert len(batch.points({"c": [7, 8]}, {"a": [1, 2], "b": [4, 5]})) == 4
+    with pytest.raises(batch.BatchError, match=re.escape("unequal length: a (2), b (3)")):
+        batch.points(zipped={"a": [1, 2], "b": [4, 5, 6]})
+    assert batch.parse_seeds("1-3,7") == [1, 2, 3, 7]
+    assert [batch.parse_value(v) for v in ("3", "0.01", "ratio")] == [3, 0.01, "ratio"]
+
+
+def test_unknown_names_suggest_the_close_ones(pitch, tmp_path, capsys):
+    elements = "did you mean gyro.bias[1], gyro.bias[2], gyro.bias[3]?"
+    with pytest.raises(batch.BatchError, match=re.escape(f"'gyro.bias'; {elements} (or gyro.bias[*]")):
+        batch.plan(pitch, grid={"gyro.bias": [0.0]})
+    with pytest.raises(batch.BatchError, match=re.escape("did you mean gyro.arw[1]")):
+        batch.plan(pitch, grid={"gyro.arww[1]": [0.0]})
+    with pytest.raises(master.SimulationError, match=re.escape(elements)):
+        master.simulate(pitch, stop_time=0.1, parameters={"gyro.bias": 0.0}, progress=False)
+    assert cli.main(["sweep", str(pitch), "--set", "gyro.bias=0,1", "-o", str(tmp_path)]) == 2
+    assert cli.main(["simulate", str(pitch), "--set", "gyro.bias=0", "-o", str(tmp_path / "r.csv")]) == 2
+    assert list(tmp_path.iterdir()) == []
+    assert capsys.readouterr().err.count(elements) == 2
