@@ -29,6 +29,7 @@ from gyroalign_components.common.rotation import wrap_angle  # noqa: E402
 
 from . import chain, experiments, master, scoring, system  # noqa: E402
 from .files import temp_beside  # noqa: E402
+from .progress import bar  # noqa: E402
 from .scoring import DEG, TRUTH, start_index, vec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -407,7 +408,7 @@ def figure_file(fig_id: str) -> str:
 def run_all(stop_time: float | None = None, master_name: str = "gauss-seidel", progress: bool = False) -> dict:
     """Co-simulate every run (experiments and variants); name -> structured record."""
     return {name: master.simulate(exp, stop_time=stop_time, master=master_name, parameters=extra, progress=progress)
-            for name, (exp, extra) in RUNS.items()}
+            for name, (exp, extra) in bar(RUNS.items(), total=len(RUNS), desc="figures")}
 
 
 def readme(res: dict, rows: list[dict], table: dict, seeds) -> str:
