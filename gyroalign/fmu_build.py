@@ -40,6 +40,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import sysconfig
 import uuid
 import warnings
 import xml.etree.ElementTree as ET
@@ -57,7 +58,7 @@ from .files import atomic_write, replacing
 COMPONENTS_DIR = Path(__file__).resolve().parent.parent / "components"
 GENERATION_TOOL = f"gyroalign build_fmus.py (PythonFMU {PYTHONFMU_VERSION})"
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01"}
-SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmi2_shim.c"
+SHIM_DIR = Path(__file__).resolve().parent / "shim"
 SHIM_BINARIES = "binaries/linux64"
 
 # -- units ----------------------------------------------------------------------
@@ -239,44 +240,86 @@ def _rezip(fmu: Path, files: dict[str, bytes]) -> None:
             zout.writestr(name, files[name])
 
 
-# -- the linux64 FMI shim ---------------------------------------------------------------
+# -- the linux64 binary: our loader + bridge ---------------------------------------------
 def c_compiler() -> list[str] | None:
-    """Command of the C compiler for the shim: $CC, else cc or gcc; None (with a
-    warning) when there is none or the build host is not 64-bit Linux."""
+    """Command of the C compiler for the linux64 binary: $CC, else cc or gcc; None (with a
+    warning) when there is none, no Python.h, or the build host is not 64-bit Linux."""
+    stock = ("binaries/linux64 keeps the stock pythonfmu binary (an invalid parameter is only logged, "
+             "a C host needs libpython preloaded, hosts may abort at exit)")
     if platform.system() != "Linux" or sys.maxsize <= 2**32:
-        warnings.warn(f"the linux64 FMI shim needs a 64-bit Linux build host, not {platform.system()}: "
-                      "binaries/linux64 keeps the stock pythonfmu binary (an invalid parameter is only "
-                      "logged; fmi2ExitInitializationMode returns fmi2OK)", stacklevel=2)
+        warnings.warn(f"the linux64 FMI bridge needs a 64-bit Linux build host, not {platform.system()}: {stock}",
+                      stacklevel=2)
+        return None
+    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").exists():
+        warnings.warn(f"no Python.h in {sysconfig.get_paths()['include']} (install the Python headers): {stock}",
+                      stacklevel=2)
         return None
     cmd = shlex.split(os.environ.get("CC", "")) or [shutil.which("cc") or shutil.which("gcc") or "cc"]
     if shutil.which(cmd[0]) is None:
-        warnings.warn(f"no C compiler found ({cmd[0]!r}; set CC): binaries/linux64 keeps the stock pythonfmu "
-                      "binary (an invalid parameter is only logged; fmi2ExitInitializationMode returns fmi2OK)",
-                      stacklevel=2)
+        warnings.warn(f"no C compiler found ({cmd[0]!r}; set CC): {stock}", stacklevel=2)
         return None
     return cmd
 
 
-def compile_shim(init_error_vr: int, out: Path) -> Path | None:
-    """Compile the shim for value reference ``init_error_vr`` of ``_init_error`` into
-    ``out``; None without a compiler; RuntimeError with the compiler's message if it fails."""
+def python_record() -> dict:
+    """The Python this build runs, as the linux64 binary will look for it: version, shared
+    libpython ('' for a static build), home (sys.base_prefix) and sys.path (existing entries)."""
+    lib = ""
+    if sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        cand = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+        lib = str(cand.resolve()) if cand.is_file() else ""
+    path = [p for p in sys.path if p and Path(p).is_absolute() and Path(p).exists()]
+    return {"version": f"{sys.version_info.major}.{sys.version_info.minor}", "library": lib,
+            "home": sys.base_prefix, "path": path}
+
+
+def _c_string(text: str) -> str:
+    """A C string literal of ``text`` (UTF-8, every non-printable byte escaped)."""
+    out = []
+    for b in text.encode():
+        c = chr(b)
+        out.append(c if 32 <= b < 127 and c not in '"\\?' else f"\\{b:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def bridge_config(ident: str, guid: str, module: str, py: dict) -> str:
+    """The header both C files are compiled with: what the FMU is and which Python it runs."""
+    paths = ", ".join(_c_string(p) for p in py["path"])
+    return (f"#define GA_MODEL_IDENTIFIER {_c_string(ident)}\n#define GA_GUID {_c_string(guid)}\n"
+            f"#define GA_SLAVE_MODULE {_c_string(module)}\n#define GA_PYTHON_VERSION {_c_string(py['version'])}\n"
+            f"#define GA_PYTHON_LIBRARY {_c_string(py['library'])}\n#define GA_PYTHON_HOME {_c_string(py['home'])}\n"
+            f"static const char *const GA_PYTHON_PATH[] = {{{paths + ', ' if paths else ''}0}};\n")
+
+
+def compile_bridge(ident: str, guid: str, module: str, work: Path) -> dict[str, bytes] | None:
+    """Compile the loader (``<ident>.so``) and the bridge (``<ident>_bridge.so``) for this FMU;
+    {file name: bytes}, None without a compiler; RuntimeError with the compiler's message."""
     cc = c_compiler()
     if cc is None:
         return None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [*cc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden", "-pthread",
-           f"-DINIT_ERROR_VR={init_error_vr}", "-o", str(out), str(SHIM_SOURCE), "-ldl"]
-    run = subprocess.run(cmd, capture_output=True, text=True)
-    if run.returncode != 0:
-        raise RuntimeError(f"compiling the FMI shim failed: {shlex.join(cmd)}\n{run.stderr}")
+    work.mkdir(parents=True, exist_ok=True)
+    config = work / "bridge_config.h"
+    config.write_text(bridge_config(ident, guid, module, python_record()))
+    common = [*cc, "-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall", "-Wextra", "-Wno-unused-parameter", "-Werror",
+              "-fvisibility=hidden",
+              "-pthread", "-include", str(config), f"-I{SHIM_DIR}"]
+    jobs = {f"{ident}.so": [str(SHIM_DIR / "fmi2_loader.c"), "-ldl"],
+            f"{ident}_bridge.so": [f"-I{sysconfig.get_paths()['include']}", str(SHIM_DIR / "fmi2_bridge.c"), "-lm"]}
+    out = {}
+    for name, args in jobs.items():
+        cmd = [*common, "-o", str(work / name), *args]
+        run = subprocess.run(cmd, capture_output=True, text=True)
+        if run.returncode != 0:
+            raise RuntimeError(f"compiling the FMI bridge failed: {shlex.join(cmd)}\n{run.stderr}")
+        out[name] = (work / name).read_bytes()
     return out
 
 
-def has_shim(fmu: Path) -> bool:
-    """True if ``fmu``'s linux64 binary is the shim (the stock one beside it)."""
+def has_bridge(fmu: Path) -> bool:
+    """True if ``fmu``'s linux64 binary is our loader + bridge (not the stock pythonfmu binary)."""
     with zipfile.ZipFile(fmu) as z:
         ident = ET.fromstring(z.read("modelDescription.xml")).find("CoSimulation").get("modelIdentifier")
-        return f"{SHIM_BINARIES}/{ident}_pythonfmu.so" in z.namelist()
+        return f"{SHIM_BINARIES}/{ident}_bridge.so" in z.namelist()
 
 
 # -- staging and building ------------------------------------------------------------
@@ -368,12 +411,9 @@ def build_fmu(name: str, class_name: str, out_dir: Path, work_dir: Path, src_roo
         files = {"modelDescription.xml": xml}
         root = ET.fromstring(xml)
         ident = root.find("CoSimulation").get("modelIdentifier")
-        vr = next(int(sv.get("valueReference")) for sv in root.iter("ScalarVariable") if sv.get("name") == INIT_ERROR)
-        shim = compile_shim(vr, work / "shim" / f"{ident}.so")
-        if shim is not None:
-            stock = f"{SHIM_BINARIES}/{ident}.so"
-            files[f"{SHIM_BINARIES}/{ident}_pythonfmu.so"] = z.read(stock)
-            files[stock] = shim.read_bytes()
+        binaries = compile_bridge(ident, root.get("guid"), script.stem, work / "bridge")
+        for name, data in (binaries or {}).items():
+            files[f"{SHIM_BINARIES}/{name}"] = data
     _rezip(fmu, files)
     return fmu
 

@@ -179,7 +179,7 @@ NO_SHIM = "built without the linux64 FMI shim (no C compiler, or not Linux): fmi
                                                ("mode", "spin", "parameter mode='spin'")])
 def test_invalid_parameter_returns_error(toy, name, value, text):
     fmu, cls = toy
-    if not fmu_build.has_shim(fmu):
+    if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     log = Log()
     r = FmuRunner(fmu, logger=log)
@@ -202,7 +202,7 @@ def test_errors_reach_the_logger_with_debug_logging_off(toy):
     """FMI's loggingOn is about debug messages: with it off (fmpy's default) the shim still forwards
     warnings, discards and errors (pythonfmu alone drops every message then)."""
     fmu, _ = toy
-    if not fmu_build.has_shim(fmu):
+    if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     log = Log()
     r = FmuRunner(fmu, logger=log, logging_on=False)
@@ -226,7 +226,7 @@ def test_errors_reach_the_logger_with_debug_logging_off(toy):
 
 def test_reset_after_invalid_parameter_and_initialise_again(toy):
     fmu, cls = toy
-    if not fmu_build.has_shim(fmu):
+    if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     u = _inputs(41, seed=9)
     r = FmuRunner(fmu)
@@ -252,7 +252,7 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
     src = _toy_source(tmp_path / "src", "toy", 1)
     with pytest.warns(UserWarning, match="no C compiler found .'no-such-cc'"):
         fmu = fmu_build.build_fmu("toy", "Toy", tmp_path / "out", tmp_path / "work", src)
-    assert not fmu_build.has_shim(fmu) and validate_fmu(str(fmu)) == []
+    assert not fmu_build.has_bridge(fmu) and validate_fmu(str(fmu)) == []
     with zipfile.ZipFile(fmu) as z:
         assert z.read("binaries/linux64/Toy.so") == (Path(pythonfmu.__file__).parent / "resources" / "binaries" /
                                                       "linux64" / "libpythonfmu-export.so").read_bytes()
@@ -271,7 +271,7 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
 
 def test_shim_exports_every_fmi2_function_of_the_stock_binary(toy, tmp_path):
     fmu, _ = toy
-    if not fmu_build.has_shim(fmu):
+    if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
@@ -284,7 +284,7 @@ def test_shim_exports_every_fmi2_function_of_the_stock_binary(toy, tmp_path):
 
 def test_shim_without_the_stock_binary_fails_instantiate_with_a_message(toy, tmp_path):
     fmu, _ = toy
-    if not fmu_build.has_shim(fmu):
+    if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)

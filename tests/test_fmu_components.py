@@ -135,7 +135,7 @@ def test_reset(fmus, name):
 def test_invalid_parameter_returns_error(fmus, name):
     """fmi2ExitInitializationMode -> fmi2Error (the linux64 shim), the log names the
     parameter and value, steps discard, the instance frees and a fresh one runs."""
-    if not fmu_build.has_shim(fmus[name]):
+    if not fmu_build.has_bridge(fmus[name]):
         pytest.skip("built without the linux64 FMI shim (no C compiler): fmi2ExitInitializationMode returns fmi2OK")
     cls = system.core_class(name)
     p = next(p for p in cls.PORTS if p.causality == "parameter" and p.type == "Real")

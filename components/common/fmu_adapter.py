@@ -3,31 +3,34 @@
 Each FMU's slave script subclasses ``CoreSlave`` and sets ``CORE``. Value
 references follow the flat port order: parameters, then inputs, then outputs,
 every vector/matrix element a scalar ``name[i]`` / ``name[i,j]``, then one
-hidden local Integer ``_init_error``. All values live in one list ``_v``
-indexed by value reference, so the per-step path is a slice, one
-``core.step`` and a slice assignment. A get/set checks the types of a tuple
-of value references once, then reuses the result (``_fast``); the inputs are
-checked (finite) by the core's ``step`` (the Core contract).
+hidden local Integer ``_init_error``. Every Real, Integer and Boolean value
+lives in one float64 array ``_v`` indexed by value reference (a String's slot
+is unused; Strings live in ``_s``). ``_v`` is never rebound: on linux64 the
+FMU's C bridge (gyroalign/shim/fmi2_bridge.c) reads and writes it in place,
+so fmi2Get/Set of numbers never enter Python.
 
-pythonfmu 0.7.0's C wrapper turns any Python exception into fmi2Fatal and
-leaves the instance half-freed, so nothing here raises: every failure is logged
-through the FMI logger (naming the variable and value), and ``do_step`` returns
-False (fmi2Discard). The wrapper also ignores what ``exit_initialization_mode``
-returns, so an invalid parameter is reported in three ways: the message is
-logged with status fmi2Error, ``_init_error`` becomes 1, and every later
-``doStep`` returns fmi2Discard with the same message. On linux64 the build puts
-a small C shim in front of the stock binary (gyroalign/shim/fmi2_shim.c) that
-reads ``_init_error`` after fmi2ExitInitializationMode and returns fmi2Error;
-the instance can then be freed, or reset (fmi2Reset) and initialised again.
-With the stock binary alone (win64, or a build without a C compiler)
-fmi2ExitInitializationMode returns fmi2OK and the host learns of the error from
-the log, ``_init_error`` and the discarded steps.
+Time is the FMU's own (FMI 2.0 fixed-step model, sample period ``SAMPLE_PERIOD``):
+t_k = t_start + k·T. A communication step h of n whole samples (within a few
+ulps of the host's clock) runs n core steps with the inputs held; any other h,
+or a doStep at a time that is not the FMU's, is an error naming the sample
+period. So every host's clock (fmpy's, libcosim's integer nanoseconds, fmusim's
+(k+1)·h − k·h) gives the same bits.
+
+Statuses: a parameter out of range makes initialisation fail (fmi2Error, the
+message names the parameter, value and range); an input out of range makes
+the step fmi2Discard with the state unchanged (the next good input continues);
+an output that is not finite is an fmi2Error (never a NaN out). The bridge
+calls ``_exit_init`` and ``_step``, which return the status; the stock
+pythonfmu binary (win64) calls ``exit_initialization_mode`` (return ignored:
+the error is then logged, flagged in ``_init_error`` and every doStep discards)
+and ``do_step`` (False = fmi2Discard). Nothing here raises.
 
 This is the only module under components/ that imports pythonfmu; it ships
 inside the FMUs only (``gyroalign_fmu_<name>.common.fmu_adapter``).
 """
 from __future__ import annotations
 
+import math
 import pickle
 
 import numpy as np
@@ -39,7 +42,12 @@ from .core import InputError, ParameterError
 _VARIABLE = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 INIT_ERROR = "_init_error"  # hidden local Integer: 1 if the core could not be built from the parameters
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
-FAST_ENTRIES = 256  # at most this many checked value-reference tuples are remembered per instance
+SAMPLE_PERIOD = 0.01  # s: the period every core is discretised for (the DefaultExperiment's stepSize)
+CLOCK_ULPS = 64  # a host's step may differ from n·T by this many ulps of its time (difference of two times)
+OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3  # fmi2Status values returned to the bridge
+# the bridge's table: one byte per value reference, type | causality << 2
+TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2, "String": 3}
+CAUSALITY_CODE = {"parameter": 0, "input": 1, "output": 2, "local": 3}
 
 
 def variability(port) -> str:
@@ -50,18 +58,32 @@ def variability(port) -> str:
 
 
 def _cast(kind: str, value):
-    """A scalar of FMI type ``kind`` as the core expects it."""
-    if kind == "Real":
-        return float(value)
-    if kind == "Integer":
-        return int(value)
-    if kind == "Boolean":
-        return bool(value)
-    return str(value)
+    """A scalar of FMI type ``kind`` as the pythonfmu variable declaration expects it."""
+    return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[kind](value)
 
 
-def _boolean_value(b) -> float:
-    return 1.0 if b else 0.0
+def _unused(*_):
+    """The pythonfmu getter and setter of every variable: never called (get_*/set_* use ``_v``);
+    unlike pythonfmu's default ones they keep no reference to the slave, so an instance is
+    freed as soon as the host frees it (no reference cycle waiting for the garbage collector)."""
+
+
+def samples(t: float, h: float, t_now: float, period: float = SAMPLE_PERIOD) -> int | str:
+    """Whole samples in the communication step [t, t + h], or the reason it is not one:
+    h = n·T within ``CLOCK_ULPS`` ulps of the host's time, n ≥ 1, and t the FMU's time t_now
+    to within half a sample."""
+    if not (math.isfinite(t) and math.isfinite(h)) or h <= 0.0:
+        return f"communication step size h={h!r} at t={t!r}: must be a positive multiple of the sample period " \
+               f"T={period!r} s"
+    n = round(h / period)
+    slack = CLOCK_ULPS * math.ulp(max(abs(t), abs(t + h), period))
+    if n < 1 or abs(h - n * period) > slack:
+        return f"communication step size h={h!r}: not a whole number of the sample period T={period!r} s " \
+               f"(nearest {n}·T = {n * period!r})"
+    if abs(t - t_now) > 0.5 * period:
+        return f"doStep at t={t!r}, but the FMU is at t={t_now!r} (steps must be contiguous, sample period " \
+               f"T={period!r} s)"
+    return n
 
 
 class CoreSlave(Fmi2Slave):
@@ -73,13 +95,12 @@ class CoreSlave(Fmi2Slave):
         super().__init__(**kwargs)
         ports = self.CORE.PORTS
         ordered = [p for c in ("parameter", "input", "output") for p in ports if p.causality == c]
-        self._v: list = []  # current value of every variable, by value reference
-        self._kind: list[str] = []  # FMI type of every variable, by value reference
+        values, kinds, codes = [], [], bytearray()
+        self._s: dict[int, str] = {}  # String values, by value reference
         self._params = []  # (port, first vr)
         for p in ordered:
-            vr0 = len(self._v)
             if p.causality == "parameter":
-                self._params.append((p, vr0))
+                self._params.append((p, len(values)))
             for name, start, desc in zip(p.scalar_names(), p.scalar_starts(), p.scalar_descriptions()):
                 var = _VARIABLE[p.type](
                     name,
@@ -87,127 +108,141 @@ class CoreSlave(Fmi2Slave):
                     variability=Fmi2Variability[variability(p)],
                     description=desc,
                     start=None if p.causality == "output" else _cast(p.type, start),
+                    getter=_unused, setter=_unused,  # values live in _v (no reference cycle to self)
                 )
                 self.register_variable(var, nested=False)
-                self._v.append(_cast(p.type, start) if p.type == "String" else float(start))
-                self._kind.append(p.type)
+                if p.type == "String":
+                    self._s[len(values)] = str(start)
+                values.append(0.0 if p.type == "String" else float(start))
+                kinds.append(p.type)
+                codes.append(TYPE_CODE[p.type] | CAUSALITY_CODE[p.causality] << 2)
         n_par = sum(p.size for p, _ in self._params)
         n_in = sum(p.size for p in ordered if p.causality == "input")
         self._in = slice(n_par, n_par + n_in)
-        self._out = slice(n_par + n_in, len(self._v))
-        self._init_error = len(self._v)  # value reference of INIT_ERROR
+        self._out = slice(n_par + n_in, len(values))
+        self._init_error = len(values)  # value reference of INIT_ERROR
         flag = Integer(INIT_ERROR, causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
-                       description="1 if the core could not be built from the parameters (see the log)")
+                       description="1 if the core could not be built from the parameters (see the log)",
+                       getter=_unused, setter=_unused)
         self.register_variable(flag, nested=False)
-        self._v.append(0.0)
-        self._kind.append("Integer")
+        values.append(0.0)
+        kinds.append("Integer")
+        codes.append(TYPE_CODE["Integer"] | CAUSALITY_CODE["local"] << 2)
+        self._v = np.array(values, dtype=np.float64)  # never rebound (the bridge holds its buffer)
+        self._kind = kinds
+        self._table = bytes(codes)  # read by the bridge
+        self._names = [v.name for v in self.vars.values()]  # read by the bridge
         self._core = None  # constructed when leaving initialisation mode
         self._error = None  # message of an unrecoverable error (invalid parameter, failed step)
-        # (get|set, type) -> {vr tuple: the checked indices into _v (a slice when contiguous)}
-        self._fast = {(op, kind): {} for op in ("get", "set") for kind in _VARIABLE}
+        self._t0, self._k = 0.0, 0  # start time and samples done: t = t0 + k·T
 
     # -- life cycle --------------------------------------------------------------
-    def exit_initialization_mode(self):
-        """Construct the core from the parameter values; outputs := core.y at t = 0."""
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+
+    def _exit_init(self) -> int:
+        """Construct the core from the parameter values; outputs := core.y at t = t_start."""
         kw = {}
         for p, vr0 in self._params:
-            vals = [_cast(p.type, x) for x in self._v[vr0 : vr0 + p.size]]
-            kw[p.name] = np.array(vals).reshape(p.shape) if p.shape else vals[0]
+            if p.type == "String":
+                kw[p.name] = self._s[vr0]
+                continue
+            vals = self._v[vr0:vr0 + p.size]
+            if p.type == "Integer":
+                kw[p.name] = float(vals[0])  # the core checks that it is whole and in range
+            elif p.type == "Boolean":
+                kw[p.name] = float(vals[0])  # the core checks 0 or 1
+            else:
+                kw[p.name] = vals.reshape(p.shape).copy() if p.shape else float(vals[0])
         try:
             self._core = self.CORE(**kw)
-            self._v[self._out] = np.asarray(self._core.y, dtype=float).tolist()
+            self._k = 0
             self._error, self._v[self._init_error] = None, 0.0
+            return self._publish(self._core.y, "initialisation")
         except ParameterError as e:
-            self._fail_init(f"{self.instance_name}: {e}")
-        except Exception as e:  # noqa: BLE001 - never let an exception reach the C wrapper
-            self._fail_init(f"{self.instance_name}: initialisation failed: {type(e).__name__}: {e}")
+            return self._fail_init(f"{self.instance_name}: {e}")
+        except Exception as e:  # noqa: BLE001 - never let an exception reach the C side
+            return self._fail_init(f"{self.instance_name}: initialisation failed: {type(e).__name__}: {e}")
+
+    def exit_initialization_mode(self):
+        self._exit_init()
+
+    def _step(self, current_time: float, step_size: float) -> int:
+        """One communication step of n samples: u (held) -> n × core.step -> y."""
+        if self._core is None:
+            self.log(self._error or f"{self.instance_name}: doStep before initialisation", Fmi2Status.error)
+            return ERROR
+        T = SAMPLE_PERIOD
+        n = samples(current_time, step_size, self._t0 + self._k * T, T)
+        if isinstance(n, str):
+            self.log(f"{self.instance_name}: {n}", Fmi2Status.error)
+            return ERROR
+        u = self._v[self._in].copy()
+        k0, state = self._k, self._core.get_state() if n > 1 else None  # n samples are one step: all or none
+        y = None
+        try:
+            for _ in range(n):
+                y = self._core.step(self._t0 + self._k * T, T, u)
+                self._k += 1
+        except InputError as e:  # raised before the core changed (the Core contract)
+            if state is not None:
+                self._core.set_state(state)
+            self._k = k0
+            self.log(f"{self.instance_name}: t={current_time!r}: {e}", Fmi2Status.discard)
+            return DISCARD
+        except Exception as e:  # noqa: BLE001
+            return self._fail(f"{self.instance_name}: t={current_time!r}: step failed: {type(e).__name__}: {e}")
+        return self._publish(y, f"t={current_time!r}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """One communication step: u (held) -> core.step -> y; False = fmi2Discard."""
-        if self._core is None:
-            self.log(self._error or f"{self.instance_name}: doStep before initialisation", Fmi2Status.discard)
-            return False
-        try:
-            y = self._core.step(current_time, step_size, np.array(self._v[self._in], dtype=float))
-            self._v[self._out] = y.tolist()
-            return True
-        except InputError as e:
-            self.log(f"{self.instance_name}: t={current_time!r}: {e}", Fmi2Status.discard)
-            return False
-        except Exception as e:  # noqa: BLE001
-            self._fail(f"{self.instance_name}: t={current_time!r}: step failed: {type(e).__name__}: {e}",
-                       Fmi2Status.error)
-            return False
+        return self._step(current_time, step_size) <= WARNING
 
-    def _fail(self, msg: str, status: Fmi2Status) -> None:
+    def _publish(self, y, when: str) -> int:
+        """Outputs := y, unless an element is not finite (then fmi2Error naming it)."""
+        y = np.asarray(y, dtype=float)
+        if not math.isfinite(float(y.sum())):
+            names = self.CORE.output_names()
+            bad = next(i for i, x in enumerate(y.tolist()) if not math.isfinite(x))
+            return self._fail(f"{self.instance_name}: {when}: output {names[bad]}={float(y[bad])!r} is not finite")
+        self._v[self._out] = y
+        return OK
+
+    def _fail(self, msg: str) -> int:
         self._error, self._core = msg, None
-        self.log(msg, status)
+        self.log(msg, Fmi2Status.error)
+        return ERROR
 
-    def _fail_init(self, msg: str) -> None:
-        """The core cannot be built: fmi2Error (through the shim), later steps discard."""
-        self._fail(msg, Fmi2Status.error)
+    def _fail_init(self, msg: str) -> int:
+        """The core cannot be built: fmi2Error, later steps fail."""
         self._v[self._init_error] = 1.0
+        return self._fail(msg)
 
-    # -- variable access (by value reference, never raising) ---------------------
-    def _indices(self, vrs, ok):
-        """The value references as indices into ``_v`` (a slice when contiguous), or
-        None unless every one passes ``ok``."""
-        n = len(self._v)
-        if not all(0 <= r < n and ok(r) for r in vrs):
-            return None
-        if vrs and list(vrs) == list(range(vrs[0], vrs[0] + len(vrs))):
-            return slice(vrs[0], vrs[0] + len(vrs))
-        return tuple(vrs)
-
+    # -- variable access for the stock binary (the bridge does this in C) ---------
     def _get(self, vrs, kind: str, cast):
-        fast = self._fast["get", kind]
-        key = tuple(vrs)
-        ix = fast.get(key)
-        if ix is None:
-            ix = self._indices(key, lambda r: self._kind[r] == kind)
-            if ix is None:
-                bad = [r for r in vrs if not (0 <= r < len(self._v)) or self._kind[r] != kind]
-                self.log(f"{self.instance_name}: get{kind}: value references {bad} are not {kind} variables",
-                         Fmi2Status.error)
-                return [cast(0)] * len(vrs)
-            if len(fast) < FAST_ENTRIES:
-                fast[key] = ix
-        v = self._v
-        values = v[ix] if type(ix) is slice else [v[r] for r in ix]
-        return values if kind == "Real" else list(map(cast, values))  # Reals are stored as float
+        bad = [r for r in vrs if not (0 <= r < len(self._kind)) or self._kind[r] != kind]
+        if bad:
+            self.log(f"{self.instance_name}: get{kind}: value references {bad} are not {kind} variables",
+                     Fmi2Status.error)
+            return [cast(0)] * len(vrs)
+        if kind == "String":
+            return [self._s[r] for r in vrs]
+        return [cast(x) for x in self._v[list(vrs)].tolist()]
 
-    def _set(self, vrs, values, kind: str, cast):
-        fast = self._fast["set", kind]
-        key = tuple(vrs)
-        ix = fast.get(key)
-        if ix is None:  # first time: inputs of this type only are cached (a parameter's access depends on the state)
-            ix = self._indices(key, lambda r: self._kind[r] == kind and self._in.start <= r < self._in.stop)
-            if ix is not None and len(fast) < FAST_ENTRIES:
-                fast[key] = ix
-        if ix is None or len(values) != len(key):
-            self._set_checked(vrs, values, kind, cast)
-        elif type(ix) is slice:
-            self._v[ix] = list(map(cast, values))
-        else:
-            v = self._v
-            for r, x in zip(ix, values):
-                v[r] = cast(x)
-
-    def _set_checked(self, vrs, values, kind: str, cast):
-        """Set variable by variable, logging each one that cannot be set."""
-        v, k, n_par = self._v, self._kind, self._in.start
+    def _set(self, vrs, values, kind: str):
         for r, x in zip(vrs, values):
-            if not (0 <= r < len(v)) or k[r] != kind:
+            if not (0 <= r < len(self._kind)) or self._kind[r] != kind:
                 self.log(f"{self.instance_name}: set{kind}: value reference {r} is not a {kind} variable",
                          Fmi2Status.error)
             elif r >= self._out.start:
                 var = self.vars[r]
                 self.log(f"{self.instance_name}: {var.causality.name} {var.name} cannot be set", Fmi2Status.error)
-            elif r < n_par and self._core is not None:
+            elif r < self._in.start and self._core is not None:
                 self.log(f"{self.instance_name}: parameter {self.vars[r].name} is fixed; "
                          f"ignored {x!r} after initialisation", Fmi2Status.error)
+            elif kind == "String":
+                self._s[r] = str(x)
             else:
-                v[r] = cast(x)
+                self._v[r] = float(x)
 
     def get_real(self, vrs):
         return self._get(vrs, "Real", float)
@@ -222,37 +257,41 @@ class CoreSlave(Fmi2Slave):
         return self._get(vrs, "String", str)
 
     def set_real(self, vrs, values):
-        self._set(vrs, values, "Real", float)
+        self._set(vrs, values, "Real")
 
     def set_integer(self, vrs, values):
-        self._set(vrs, values, "Integer", float)
+        self._set(vrs, values, "Integer")
 
     def set_boolean(self, vrs, values):
-        self._set(vrs, values, "Boolean", _boolean_value)
+        self._set(vrs, values, "Boolean")
 
     def set_string(self, vrs, values):
-        self._set(vrs, values, "String", str)
+        self._set(vrs, values, "String")
 
     # -- FMU state: the whole core state plus the variable values ----------------
     def _get_fmu_state(self):
         try:
             core = None if self._core is None else self._core.get_state()
-            return pickle.dumps((list(self._v), core, self._error), protocol=pickle.HIGHEST_PROTOCOL)
+            return pickle.dumps((self._v.tobytes(), dict(self._s), self._k, core, self._error),
+                                protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as e:  # noqa: BLE001
             self.log(f"{self.instance_name}: getFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
             return b""
 
-    def _set_fmu_state(self, state):
+    def _set_fmu_state(self, state) -> int:
         try:
-            values, core, error = pickle.loads(state)
+            values, strings, k, core, error = pickle.loads(state)
             if core is None:
                 self._core = None
             else:
                 self._core = self.CORE.__new__(self.CORE)
                 self._core.set_state(core)
-            self._v[:], self._error = values, error
+            self._v[:] = np.frombuffer(values, dtype=np.float64)
+            self._s, self._k, self._error = dict(strings), k, error
+            return OK
         except Exception as e:  # noqa: BLE001
             self.log(f"{self.instance_name}: setFMUstate failed: {type(e).__name__}: {e}", Fmi2Status.error)
+            return ERROR
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
