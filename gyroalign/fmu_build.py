@@ -198,15 +198,15 @@ def fix_model_description(xml: bytes, core_class, description: str) -> bytes:
 
     scalars = {}
     for p in core_class.PORTS:
-        for n, s in zip(p.scalar_names(), p.scalar_starts()):
-            scalars[n] = (p, s)
+        for i, (n, s) in enumerate(zip(p.scalar_names(), p.scalar_starts())):
+            scalars[n] = (p, s, i)
     outputs = []
     for index, sv in enumerate(mv.findall("ScalarVariable"), start=1):
         if sv.get("name") == INIT_ERROR:
             if (sv.get("causality"), sv.get("variability")) != ("local", "discrete"):
                 raise ValueError(f"{INIT_ERROR}: must be a discrete local, is {dict(sv.attrib)}")
             continue
-        p, start = scalars[sv.get("name")]
+        p, start, i = scalars[sv.get("name")]
         if sv.get("causality") != p.causality:
             raise ValueError(f"{sv.get('name')}: causality {sv.get('causality')} != port {p.causality}")
         sv.set("variability", variability(p))
@@ -216,6 +216,12 @@ def fix_model_description(xml: bytes, core_class, description: str) -> bytes:
             typ.set("displayUnit", p.display_unit or p.unit)
             if typ.get("start") is not None:
                 typ.set("start", repr(float(start)))
+            if p.nominal is not None:
+                typ.set("nominal", repr(float(p.nominal)))
+        if p.type in ("Real", "Integer"):  # FMI 2.0 §2.2.7: min/max of Real and Integer variables
+            for attr, bound in zip(("min", "max"), p.bounds(i)):
+                if bound is not None:
+                    typ.set(attr, repr(float(bound)) if p.type == "Real" else str(int(bound)))
         if p.causality == "output":
             outputs.append(index)
     ms = ET.SubElement(root, "ModelStructure")

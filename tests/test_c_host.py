@@ -247,7 +247,8 @@ FMPY_CYCLES = textwrap.dedent("""
 
 def test_fmpy_cycles_keep_no_memory_and_exit_cleanly(fmus, tmp_path):
     """Plain fmpy: 1000 cycles (after 200 warm-up cycles) of all five FMUs (load, instantiate,
-    steps, free, unload) in one process, < 0.5 kB a cycle and FMU; then 20 short runs of one Platform instance all exit 0."""
+    steps, free, unload) in one process, < 0.5 kB a cycle and FMU; then 20 short runs of one
+    Platform instance all exit 0."""
     script = tmp_path / "cycles.py"
     script.write_text(FMPY_CYCLES)
     paths = [str(fmus[n]) for n in NAMES]

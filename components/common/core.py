@@ -89,10 +89,10 @@ def _coerce(p, v):
         raise ParameterError(p.name, v, f"must be {what}") from None
     if a.shape != tuple(p.shape):
         raise ParameterError(p.name, v, f"shape {a.shape}, expected {tuple(p.shape)}")
-    for name, x in zip(p.scalar_names(), a.ravel().tolist()):
-        if not p.contains(x):
+    for i, (name, x) in enumerate(zip(p.scalar_names(), a.ravel().tolist())):
+        if not p.contains(x, i):
             raise ParameterError(name, x, "must be finite" if not math.isfinite(x)
-                                 else f"out of range: must be in {p.range_text()}")
+                                 else f"out of range: must be in {p.range_text(i)}")
     return float(a) if not p.shape else a
 
 
@@ -100,9 +100,9 @@ _BOUNDS: dict = {}
 
 
 def _input_elements(cls) -> list[tuple]:
-    """(FMI name, port, index into u) of every input element of core class ``cls``."""
-    flat = [(n, p) for p in _ports.of(cls.PORTS, "input") for n in p.scalar_names()]
-    return [(n, p, i) for i, (n, p) in enumerate(flat)]
+    """(FMI name, port, element index in the port, index into u) of every input element of ``cls``."""
+    flat = [(n, p, j) for p in _ports.of(cls.PORTS, "input") for j, n in enumerate(p.scalar_names())]
+    return [(n, p, j, i) for i, (n, p, j) in enumerate(flat)]
 
 
 def _input_bounds(cls) -> tuple[np.ndarray, np.ndarray]:
@@ -111,9 +111,10 @@ def _input_bounds(cls) -> tuple[np.ndarray, np.ndarray]:
     if cls not in _BOUNDS:
         lo, hi = [], []
         for p in _ports.of(cls.PORTS, "input"):
-            a, b = (0.0, 1.0) if p.type == "Boolean" else (p.min, p.max)
-            lo += [-math.inf if a is None else float(a)] * p.size
-            hi += [math.inf if b is None else float(b)] * p.size
+            for j in range(p.size):
+                a, b = (0.0, 1.0) if p.type == "Boolean" else p.bounds(j)
+                lo.append(-math.inf if a is None else float(a))
+                hi.append(math.inf if b is None else float(b))
         _BOUNDS[cls] = np.array(lo), np.array(hi)
     return _BOUNDS[cls]
 
@@ -152,13 +153,13 @@ class Core:
         lo, hi = _input_bounds(type(self))
         if math.isfinite(float(np.sum(u))) and bool(np.all(u >= lo)) and bool(np.all(u <= hi)):
             return
-        for n, p, v in _input_elements(type(self)):
+        for n, p, j, v in _input_elements(type(self)):
             x = float(u[v])
             if not math.isfinite(x):
                 raise InputError(n, x, "must be finite")
             if not lo[v] <= x <= hi[v]:
-                raise InputError(n, x, f"out of range: must be {p.range_text()}" if p.type == "Boolean"
-                                 else f"out of range: must be in {p.range_text()}")
+                raise InputError(n, x, f"out of range: must be {p.range_text(j)}" if p.type == "Boolean"
+                                 else f"out of range: must be in {p.range_text(j)}")
 
     # -- the contract ----------------------------------------------------------
     def reset(self) -> None:

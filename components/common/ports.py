@@ -34,7 +34,7 @@ class Port:
     nested sequence of the port's shape); labels: one word per element of a
     vector (e.g. ("roll", "pitch", "yaw")), used in descriptions;
     min / max: the valid range of every element (Real and Integer ports; None =
-    unbounded on that side), from the physics (a stroke, a voltage rail, a
+    unbounded on that side; a tuple gives one bound per element), from the physics (a stroke, a voltage rail, a
     positive covariance); checked for parameters by the core's constructor and
     for inputs by its ``step``, and written to the modelDescription as FMI
     ``min`` / ``max``; nominal: FMI ``nominal`` of a Real (None = not given).
@@ -49,8 +49,8 @@ class Port:
     shape: tuple = ()
     display_unit: str | None = None
     labels: tuple = field(default=())
-    min: float | None = None
-    max: float | None = None
+    min: float | tuple | None = None
+    max: float | tuple | None = None
     nominal: float | None = None
 
     def __post_init__(self):
@@ -64,23 +64,33 @@ class Port:
             raise ValueError(f"port {self.name}: {len(self.labels)} labels for {self.size} elements")
         if self.type in ("Boolean", "String") and (self.min, self.max, self.nominal) != (None, None, None):
             raise ValueError(f"port {self.name}: a {self.type} port has no min/max/nominal")
-        if self.min is not None and self.max is not None and not self.min <= self.max:
-            raise ValueError(f"port {self.name}: min {self.min!r} > max {self.max!r}")
+        for b in (self.min, self.max):
+            if isinstance(b, (tuple, list)) and len(b) != self.size:
+                raise ValueError(f"port {self.name}: {len(b)} bounds for {self.size} elements")
+        for i in range(self.size):
+            lo, hi = self.bounds(i)
+            if lo is not None and hi is not None and not lo <= hi:
+                raise ValueError(f"port {self.name}: min {lo!r} > max {hi!r}")
         if self.causality != "output" and self.type in ("Real", "Integer"):
-            bad = [s for s in self.scalar_starts() if not self.contains(s)]
+            bad = [(i, s) for i, s in enumerate(self.scalar_starts()) if not self.contains(s, i)]
             if bad:
-                raise ValueError(f"port {self.name}: start {bad[0]!r} outside {self.range_text()}")
+                raise ValueError(f"port {self.name}: start {bad[0][1]!r} outside {self.range_text(bad[0][0])}")
 
-    def contains(self, value) -> bool:
-        """True if the scalar ``value`` is finite and within [min, max]."""
-        return (math.isfinite(value) and (self.min is None or value >= self.min)
-                and (self.max is None or value <= self.max))
+    def bounds(self, i: int = 0) -> tuple:
+        """(min, max) of element ``i`` (row-major); a bound may be given per element as a tuple."""
+        pick = [b[i] if isinstance(b, (tuple, list)) else b for b in (self.min, self.max)]
+        return pick[0], pick[1]
 
-    def range_text(self) -> str:
-        """The valid range as text, e.g. ``[0, 0.5]``, ``>= 0``, ``finite``."""
+    def contains(self, value, i: int = 0) -> bool:
+        """True if the scalar ``value`` of element ``i`` is finite and within [min, max]."""
+        lo, hi = self.bounds(i)
+        return math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
+
+    def range_text(self, i: int = 0) -> str:
+        """The valid range of element ``i`` as text, e.g. ``[0, 0.5]``, ``>= 0``, ``finite``."""
         if self.type == "Boolean":
             return "0 or 1"
-        lo, hi = self.min, self.max
+        lo, hi = self.bounds(i)
         if lo is not None and hi is not None:
             return f"[{lo!r}, {hi!r}]"
         if lo is not None:

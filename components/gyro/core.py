@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..common.core import Core
+from ..common.core import Core, ParameterError
 from ..common.ports import AXES, EULER, Port
 from . import analog
 from .earth import earth_rate_body, earth_rate_level
@@ -36,56 +36,59 @@ DEG = math.pi / 180.0
 SF_ADXRS150 = 0.0125 / DEG  # 12.5 mV/(°/s) in V/(rad/s)
 
 
-def _vec(name, description, unit, start, display_unit=None):
+def _vec(name, description, unit, start, display_unit=None, min=None, max=None):
     return Port(name, "parameter", description, unit=unit, start=tuple(start), shape=(3,),
-                display_unit=display_unit, labels=AXES)
+                display_unit=display_unit, labels=AXES, min=min, max=max)
 
 
 PORTS = (
     Port("ideal", "parameter", "turn every sensor error off (range, null, scale factor and A/D remain)",
          type="Boolean", unit="", start=False),
-    Port("seed", "parameter", "seed of the noise generator", type="Integer", unit="", start=1),
-    _vec("v_null", "null voltage (output at zero rate)", "V", (2.5, 2.5, 2.5)),
-    _vec("scale_factor", "nominal scale factor S", "V/(rad/s)", (SF_ADXRS150,) * 3),
-    _vec("scale_factor_error", "relative scale-factor error ε", "1", (0.02, -0.015, 0.01)),
-    _vec("bias", "fixed (turn-on) bias b_0, rate equivalent", "rad/s", (0.5 * DEG, -0.3 * DEG, 0.2 * DEG), "deg/s"),
+    Port("seed", "parameter", "seed of the noise generator", type="Integer", unit="", start=1, min=0, max=2**31 - 1),
+    _vec("v_null", "null voltage (output at zero rate)", "V", (2.5, 2.5, 2.5), min=0.0, max=5.0),
+    _vec("scale_factor", "nominal scale factor S", "V/(rad/s)", (SF_ADXRS150,) * 3, min=1e-4, max=10.0),
+    _vec("scale_factor_error", "relative scale-factor error ε", "1", (0.02, -0.015, 0.01), min=-0.5, max=0.5),
+    _vec("bias", "fixed (turn-on) bias b_0, rate equivalent", "rad/s", (0.5 * DEG, -0.3 * DEG, 0.2 * DEG), "deg/s",
+         min=-20.0 * DEG, max=20.0 * DEG),
     Port("bias_repeatability", "parameter", "turn-on to turn-on bias repeatability σ_rep (SD of the per-run bias "
          "about b_0, drawn from the seed at switch-on)", unit="rad/s", shape=(3,), start=(0.1 * DEG,) * 3,
          display_unit="deg/s", labels=AXES, min=0.0, max=150.0 * DEG),
     Port("misalignment", "parameter", "misalignment / cross-axis matrix M (zero diagonal)", unit="1",
-         shape=(3, 3), start=((0.0, 0.005, -0.003), (-0.004, 0.0, 0.006), (0.002, -0.005, 0.0))),
+         shape=(3, 3), start=((0.0, 0.005, -0.003), (-0.004, 0.0, 0.006), (0.002, -0.005, 0.0)), min=-0.2, max=0.2),
     Port("latitude", "parameter", "geographic latitude L (Earth-rate projection)", unit="rad",
-         start=24.18 * DEG, display_unit="deg"),
+         start=24.18 * DEG, display_unit="deg", min=-math.pi / 2, max=math.pi / 2),
     Port("heading", "parameter", "azimuth H of the base x axis, clockwise from north (yaw reference)",
-         unit="rad", start=0.0, display_unit="deg"),
-    _vec("arw", "angle random walk N (white rate noise)", "rad/s0.5", (0.05 * DEG,) * 3, "deg/s0.5"),
+         unit="rad", start=0.0, display_unit="deg", min=-2 * math.pi, max=2 * math.pi),
+    _vec("arw", "angle random walk N (white rate noise)", "rad/s0.5", (0.05 * DEG,) * 3, "deg/s0.5", min=0.0, max=0.2),
     _vec("bias_instability", "bias instability B (peak of its Allan deviation)", "rad/s",
-         (50.0 * DEG / 3600.0,) * 3, "deg/h"),
-    _vec("bias_corr_time", "bias-instability (Gauss-Markov) correlation time τ_B", "s", (20.0,) * 3),
-    _vec("rrw", "rate random walk K", "rad/s1.5", (3e-4 * DEG,) * 3, "deg/s1.5"),
-    Port("temp_ambient", "parameter", "ambient temperature T_amb", unit="K", start=298.15, display_unit="degC"),
-    Port("self_heating", "parameter", "warm-up temperature rise ΔT_self", unit="K", start=6.0),
-    Port("warmup_time", "parameter", "warm-up time constant τ_warm", unit="s", start=300.0),
+         (50.0 * DEG / 3600.0,) * 3, "deg/h", min=0.0, max=0.1),
+    _vec("bias_corr_time", "bias-instability (Gauss-Markov) correlation time τ_B", "s", (20.0,) * 3, min=0.01, max=1e5),
+    _vec("rrw", "rate random walk K", "rad/s1.5", (3e-4 * DEG,) * 3, "deg/s1.5", min=0.0, max=0.1),
+    Port("temp_ambient", "parameter", "ambient temperature T_amb", unit="K", start=298.15, display_unit="degC",
+         min=233.15, max=358.15),
+    Port("self_heating", "parameter", "warm-up temperature rise ΔT_self", unit="K", start=6.0, min=0.0, max=50.0),
+    Port("warmup_time", "parameter", "warm-up time constant τ_warm", unit="s", start=300.0, min=1e-3, max=1e5),
     Port("temp_ref", "parameter", "temperature T_ref of the calibrated bias", unit="K", start=298.15,
-         display_unit="degC"),
+         display_unit="degC", min=233.15, max=358.15),
     _vec("temp_coeff", "bias temperature coefficient k_T", "rad/(s.K)",
-         (0.01 * DEG, -0.008 * DEG, 0.006 * DEG), "deg/(s.K)"),
-    _vec("emi_amplitude", "EMI tone amplitude a_EMI, rate equivalent", "rad/s", (0.02 * DEG,) * 3, "deg/s"),
-    _vec("emi_frequency", "EMI tone frequency f_EMI", "Hz", (60.0,) * 3),
+         (0.01 * DEG, -0.008 * DEG, 0.006 * DEG), "deg/(s.K)", min=-0.01, max=0.01),
+    _vec("emi_amplitude", "EMI tone amplitude a_EMI, rate equivalent", "rad/s", (0.02 * DEG,) * 3, "deg/s",
+         min=0.0, max=0.5),
+    _vec("emi_frequency", "EMI tone frequency f_EMI", "Hz", (60.0,) * 3, min=0.0, max=1e4),
     Port("filter_order", "parameter", "order of the analogue low-pass (0 none, 1, 2)", type="Integer", unit="",
-         start=1),
-    _vec("bandwidth", "analogue bandwidth f_c", "Hz", (40.0,) * 3),
-    _vec("damping", "damping ζ of the second-order low-pass", "1", (1.0 / math.sqrt(2.0),) * 3),
-    _vec("rate_range", "sensor range ω_max", "rad/s", (150.0 * DEG,) * 3, "deg/s"),
-    Port("amp_ref", "parameter", "amplifier reference voltage V_ref", unit="V", start=2.5),
-    _vec("gain", "amplifier gain G", "1", (1.0, 1.0, 1.0)),
-    Port("adc_bits", "parameter", "A/D resolution n", type="Integer", unit="", start=16),
-    Port("adc_min", "parameter", "A/D range low end V_lo", unit="V", start=0.0),
-    Port("adc_max", "parameter", "A/D range high end V_hi", unit="V", start=5.0),
+         start=1, min=0, max=2),
+    _vec("bandwidth", "analogue bandwidth f_c", "Hz", (40.0,) * 3, min=0.1, max=1e4),
+    _vec("damping", "damping ζ of the second-order low-pass", "1", (1.0 / math.sqrt(2.0),) * 3, min=0.05, max=10.0),
+    _vec("rate_range", "sensor range ω_max", "rad/s", (150.0 * DEG,) * 3, "deg/s", min=0.1, max=50.0),
+    Port("amp_ref", "parameter", "amplifier reference voltage V_ref", unit="V", start=2.5, min=-10.0, max=10.0),
+    _vec("gain", "amplifier gain G", "1", (1.0, 1.0, 1.0), min=0.01, max=100.0),
+    Port("adc_bits", "parameter", "A/D resolution n", type="Integer", unit="", start=16, min=1, max=32),
+    Port("adc_min", "parameter", "A/D range low end V_lo", unit="V", start=0.0, min=-10.0, max=10.0),
+    Port("adc_max", "parameter", "A/D range high end V_hi", unit="V", start=5.0, min=-10.0, max=10.0),
     Port("rate_true", "input", "true body rate (p q r)", unit="rad/s", shape=(3,), start=(0.0, 0.0, 0.0),
-         display_unit="deg/s", labels=AXES),
+         display_unit="deg/s", labels=AXES, min=-50.0, max=50.0),
     Port("att_true", "input", "true attitude (Z-Y-X)", unit="rad", shape=(3,), start=(0.0, 0.0, 0.0),
-         display_unit="deg", labels=EULER),
+         display_unit="deg", labels=EULER, min=(-math.pi, -math.pi / 2, -math.pi), max=(math.pi, math.pi / 2, math.pi)),
     Port("volts", "output", "gyro voltage after the A/D", unit="V", shape=(3,), start=(2.5, 2.5, 2.5), labels=AXES),
     Port("temperature", "output", "gyro temperature T", unit="K", start=298.15, display_unit="degC"),
 )
@@ -98,18 +101,19 @@ class Gyro(Core):
 
     def _configure(self) -> None:
         p = self.p
-        self.require_positive("scale_factor", "bias_corr_time", "warmup_time", "temp_ambient", "temp_ref",
-                              "bandwidth", "damping", "rate_range", "gain")
-        self.require_nonnegative("arw", "bias_instability", "rrw", "emi_amplitude", "emi_frequency")
-        self.require("scale_factor_error", bool(np.all(p["scale_factor_error"] > -1.0)),
-                     "must be > -1 (scale factor S(1 + ε) must stay positive)")
+        # ranges of single values: the ports' min/max (checked by Core)
         self.require("misalignment", bool(np.all(np.diag(p["misalignment"]) == 0.0)),
                      "diagonal must be zero (the scale-factor error is scale_factor_error)")
-        self.require("latitude", abs(p["latitude"]) <= math.pi / 2, "must be within [-pi/2, pi/2]")
-        self.require("filter_order", p["filter_order"] in (0, 1, 2), "must be 0, 1 or 2")
-        self.require("adc_bits", 1 <= p["adc_bits"] <= 32, "must be in 1..32")
         self.require("adc_max", p["adc_max"] > p["adc_min"], f"must exceed adc_min={p['adc_min']!r}")
-        self.require("seed", p["seed"] >= 0, "must be >= 0")
+        # the zero-rate output V_ref + G(V_null − V_ref) must lie inside the A/D range, with room both ways
+        v_zero = p["amp_ref"] + p["gain"] * (p["v_null"] - p["amp_ref"])
+        inside = (v_zero > p["adc_min"]) & (v_zero < p["adc_max"])
+        if not inside.all():
+            i = int(np.argmin(inside))
+            raise ParameterError(f"v_null[{i + 1}]", float(p["v_null"][i]),
+                                 f"with amp_ref={p['amp_ref']!r} and gain[{i + 1}]={float(p['gain'][i])!r} the "
+                                 f"zero-rate output {float(v_zero[i])!r} V is outside the A/D range "
+                                 f"(adc_min={p['adc_min']!r}, adc_max={p['adc_max']!r}) V")
         ideal, zero = p["ideal"], np.zeros(3)
         # Effective error terms: with ``ideal`` every error is zero and the filter is off. The per-axis
         # constants of the step are plain float lists (one sample: cheaper than 3-element arrays).
