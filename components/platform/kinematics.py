@@ -15,6 +15,7 @@ import numpy as np
 from .geometry import Geometry
 
 CONTRACTION = 0.03  # keep the Jacobian while each Newton step is at most this fraction of the previous one
+BRANCH_JUMP = 0.5  # m, rad: a FK solution farther than this from its start pose is on another branch
 
 
 def rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
@@ -184,7 +185,9 @@ class ForwardKinematics:
     then costs one evaluation of Φ); a step that shrinks less is recomputed with the Jacobian at the
     current iterate, which is then kept, also for the next solve (warm-started solves of a smooth motion
     then need a new Jacobian only now and then). Converged when a step is at most tol in every element
-    (m, rad); the remaining error is then about CONTRACTION·tol or less. A failed solve drops the Jacobian.
+    (m, rad); the remaining error is then about CONTRACTION·tol or less. A solution on another assembly
+    branch is a failure: the plate must stay above the base (z > 0) and within BRANCH_JUMP of the start
+    pose in every element. A failed solve drops the Jacobian.
     """
 
     def __init__(self, geom: Geometry, tol: float, max_iter: int, h: float = 0.0):
@@ -216,7 +219,9 @@ class ForwardKinematics:
             if not step <= 1e3:  # not finite or a jump far out of any workspace: diverging
                 break
             if step <= self.tol:
-                return X, it, True
+                if X[2] > 0.0 and max(abs(a - b) for a, b in zip(X, X0)) <= BRANCH_JUMP:
+                    return X, it, True
+                break  # converged on another assembly branch (plate below the base, or far from the start)
             last = step
         self.J_inv = None
         return X, it, False
