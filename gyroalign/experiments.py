@@ -32,6 +32,14 @@ _DYN1 = {"static_mode": "online", "dyn1": True}
 _DYN2 = {**_DYN1, "dyn2": True}  # dyn 2 as the thesis: start/end samples
 _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive window means
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
+DEG = 3.141592653589793 / 180.0
+PROFILE = "cueing.csv"  # the shipped recorded-style profile (components/motion_profile/profiles/make_cueing.py)
+# The best chain (issue 12): static compensation, the bias-augmented filter; per-axis noise frozen from
+# `python -m gyroalign.study --tune` on its tuning seed pairs (results/estimators.md)
+BEST_KF = {"filter": "bias_kf", "fk_error": [0.1 * DEG] * 3, "bias_instability": [50.0 * DEG / 3600.0] * 3,
+           "arw": [0.05 * DEG] * 3, "scale_error": [0.0] * 3}
+ADAPTIVE_KF = {"filter": "adaptive_bias_kf", "arw": [0.05 * DEG] * 3, "scale_error": [0.0] * 3,
+               "fk_error": [0.01 * DEG] * 3, "bias_instability": [50.0 * DEG / 3600.0] * 3, "adapt_time": [10.0] * 3}
 
 EXPERIMENTS = {
     e.name: e
@@ -54,6 +62,13 @@ EXPERIMENTS = {
                    {"motion_profile": _PITCH, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF}),
         Experiment("multisine", (), "Multisine motion with the pitch_sin estimator: dynamic compensation's limit",
                    60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF}),
+        Experiment("best_pitch_sin", (), "Pitch sine, the best chain: static compensation and the bias KF", 60.0,
+                   {"motion_profile": _PITCH, "compensator": _STATIC, "fuzzy_ekf": BEST_KF}),
+        Experiment("best_multisine", (), "Multisine motion, the best chain: static compensation and the bias KF",
+                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": _STATIC, "fuzzy_ekf": BEST_KF}),
+        Experiment("best_profile", (), "Recorded-style cueing profile, the best chain: static compensation and the "
+                   "bias KF", 60.0, {"motion_profile": {"scenario": "csv", "csv_path": PROFILE}, "compensator": _STATIC,
+                                     "fuzzy_ekf": BEST_KF}),
     )
 }
 

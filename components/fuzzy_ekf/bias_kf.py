@@ -6,8 +6,9 @@ State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c 
 measurement z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
     a⁻ = a + T·E(a)(u − b),  b⁻ = b,  c⁻ = ρ·c                      x⁻ = f(x, u)
     F  = [[I + T·∂(E(a)(u − b))/∂a, −T·E(a), 0], [0, I, 0], [0, 0, ρI]]
-    Q  = diag(N²·T, (K² + 2B²/τ_B)·T, σ_c²(1 − ρ²))                  N ARW, B bias instability,
-                                                                       K RRW (the gyro's parameters)
+    Q  = diag(N²·T + (s∘(u − b)·T)², (K² + 2B²/τ_B)·T, σ_c²(1 − ρ²))   N ARW, B bias instability,
+                                                                       K RRW (the gyro's parameters),
+                                                                       s scale-factor uncertainty
     P⁻ = F P Fᵀ + Q
     H  = [I 0 I],  y = wrap(z − H x⁻),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
@@ -24,14 +25,16 @@ import math
 
 import numpy as np
 
-from .ekf import process_jacobian, rate_matrix
+from .ekf import inv3_sym, process_jacobian, rate_matrix
 
 
 class BiasKF:
     """x, P of the attitude + bias (+ shaping) filter; ``step`` is one predict/update cycle."""
 
-    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float,
-                 adapt_time: float, dt: float, cos_min: float):
+    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
+                 adapt_time, dt: float, cos_min: float):
+        """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
+        (None: R fixed)."""
         self.n_c = 3 if corr_time > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
@@ -45,9 +48,10 @@ class BiasKF:
             self.H[:, 6:] = np.eye(3)
         self.R0 = np.asarray(fk_var, dtype=float)
         self.R = np.diag(self.R0)
-        self.lam = dt / adapt_time if adapt_time > 0 else 0.0
+        self.lam = None if adapt_time is None else dt / np.asarray(adapt_time, dtype=float)
         self.C = self.R0.copy()
         self.cos_min = cos_min
+        self.scale_T = np.asarray(scale_error, dtype=float) * dt
 
     def predict(self, u, T: float) -> bool:
         """x⁻ = f(x, u), P⁻ = F P Fᵀ + Q; returns whether E(a) was limited (|θ| near 90°)."""
@@ -62,6 +66,7 @@ class BiasKF:
             F[6:, 6:] *= self.rho
             x[6:] *= self.rho
         self.P = F @ self.P @ F.T + self.Q
+        self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
         return singular
 
     def update(self, z, wrap) -> np.ndarray:
@@ -69,11 +74,11 @@ class BiasKF:
         x, P, H = self.x, self.P, self.H
         y = np.array([wrap(v) for v in z - H @ x])
         HPH = H @ P @ H.T
-        if self.lam:
+        if self.lam is not None:
             self.C += self.lam * (y * y - self.C)
             self.R = np.diag(np.maximum(self.C - HPH.diagonal(), self.R0))
         S = HPH + self.R
-        K = P @ H.T @ np.linalg.inv(S)
+        K = P @ H.T @ inv3_sym(S)
         self.x = x + K @ y
         self.x[:3] = [wrap(v) for v in self.x[:3]]
         A = np.eye(len(x)) - K @ H

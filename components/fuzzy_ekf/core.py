@@ -79,8 +79,10 @@ class FuzzyEKF(Core):
              start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
         Port("fk_corr_time", "parameter", "bias filters: correlation time of the FK shaping state (0: no shaping "
              "state)", unit="s", start=0.0, min=0.0),
-        Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s", start=2.0,
-             min=1e-3),
+        Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
+             "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
+        Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s",
+             start=(10.0,) * 3, min=1e-3, **A3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
              labels=("x", "y", "z")),
         Port("att_meas", "input", "Forward-kinematics attitude", unit="rad", start=(0.0,) * 3, display_unit="deg",
@@ -138,8 +140,8 @@ class FuzzyEKF(Core):
         p = self.p
         q_bias = (p["rrw"] ** 2 + 2.0 * p["bias_instability"] ** 2 / p["bias_corr_time"]) * dt
         return BiasKF(p["x0"], p["P0"], p["bias_sigma0"] ** 2, p["arw"] ** 2 * dt, q_bias, p["fk_error"] ** 2,
-                      p["fk_colour"] ** 2, p["fk_corr_time"],
-                      p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else 0.0, dt, self._cos_min)
+                      p["fk_colour"] ** 2, p["fk_corr_time"], p["scale_error"],
+                      p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min)
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""

@@ -1,0 +1,478 @@
+"""The estimator study (issue 12): every shipped estimator, FK, the gyro-only stages and the peers
+on nine motions, over seed pairs, through the FMU co-simulation; writes results/estimators.md and
+results/estimators.png.
+
+    python -m gyroalign.study                 # the study: 20 evaluation seed pairs per scenario
+    python -m gyroalign.study --tune          # re-derive the frozen tunings on the tuning seed pairs
+
+Procedure:
+- Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
+  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK; the printed values are
+  frozen in experiments.BEST_KF, ADAPTIVE_KF and peers.TUNED. The evaluation seeds never enter.
+- Oracle: the fixed-Q/R bias filter (bias_kf, no shaping state) searched the same way per scenario
+  against the truth, on the first ORACLE_SEEDS evaluation pairs through the chain (a bound, so it
+  may see the evaluation truth), then co-simulated on every evaluation pair like the others.
+- Evaluation: per scenario and EVAL_SEEDS pair, six co-simulations (``RUNS``): the static-
+  compensation chain with bias_kf, adaptive_bias_kf and the oracle, and the thesis's dynamically
+  compensated chain with the fuzzy EKF and its fixed/ratio weightings. FK, the gyro-only stages and
+  the peers come from the recorded signals of those runs. Score: gyroalign/scoring.py from the rise
+  of ``running`` + SKIP s; per axis the mean RMS and max over seeds with a 95 % t interval.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import pickle
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from gyroalign_components.common.rotation import wrap_angle
+
+from . import chain, experiments, peers, scoring, ssp_build, system
+from .files import atomic_write
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "results"
+WORK = ROOT / "build" / "study"
+STOP, SKIP, DT = 60.0, 5.0, system.DT
+DEG = math.pi / 180.0
+TUNE_SEEDS = ((11, 10), (12, 11))  # (gyro, platform): tuning only
+EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
+ORACLE_SEEDS = 3  # the oracle's search uses the first three evaluation pairs
+BIAS_TIME = 30.0  # s after the rise: the bias check
+
+# scenario -> MotionProfile parameters; "multisine" takes its phases from the gyro seed
+SCENARIOS = {
+    "rest": {"scenario": "static"},
+    "pitch_sin": {"scenario": "pitch_sin"},
+    "roll_sin": {"scenario": "roll_sin"},
+    "yaw_sin": {"scenario": "yaw_sin"},
+    "heave_sin": {"scenario": "heave_sin"},
+    "pitch_sin_2.2s": {"scenario": "pitch_sin", "period": 2.2},
+    "pitch_sin_5s": {"scenario": "pitch_sin", "period": 5.0},
+    "multisine": {"scenario": "multisine"},
+    "profile": {"scenario": "csv", "csv_path": experiments.PROFILE},
+}
+PRIMARY = {"roll_sin": 1, "yaw_sin": 3}  # dynamic compensation's primary axis (2 = pitch otherwise)
+
+STATIC = {"static_mode": "online"}
+THESIS = {"filter": "fuzzy_ekf", "mode": "thesis", "weighting": "thesis"}
+# run -> (static compensation only?, FuzzyEKF parameters; None = the scenario's oracle)
+RUNS = {
+    "bias_kf": (True, experiments.BEST_KF),
+    "adaptive_bias_kf": (True, experiments.ADAPTIVE_KF),
+    "oracle": (True, None),
+    "fuzzy_ekf": (False, THESIS),
+    "ekf_fixed": (False, {**THESIS, "weighting": "fixed"}),
+    "ekf_ratio": (False, {**THESIS, "weighting": "ratio"}),
+}
+LABELS = {
+    "bias_kf": "bias KF (ours, frozen)", "adaptive_bias_kf": "adaptive bias KF (ours, frozen)",
+    "oracle": "oracle: bias KF tuned per scenario on truth",
+    "fuzzy_ekf": "fuzzy EKF, the thesis's (dyn. comp. 1+2)", "ekf_fixed": "EKF fixed Q/R (dyn. comp. 1+2)",
+    "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)", "fk": "forward kinematics only",
+    "gyro_static": "gyro only, static compensation", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
+    "complementary": "peer: complementary filter", "mahony": "peer: ahrs Mahony (vectors from FK)",
+    "madgwick": "peer: ahrs Madgwick (vectors from FK)", "filterpy_kf": "peer: filterpy attitude+bias KF",
+}
+PEERS = tuple(peers.PEERS)
+FIELDS = ["platform.att_true", "platform.att_fk", "platform.rate_true", "compensator.rate_comp",
+          "compensator.att_gyro", "fuzzy_ekf.att_est", "fuzzy_ekf.bias_est"]
+
+
+def parameters(scenario: str, seeds, run: str, ekf: dict) -> dict:
+    """{component: {parameter: value}} of one run."""
+    motion = dict(SCENARIOS[scenario])
+    if motion["scenario"] == "multisine":
+        motion["seed"] = seeds[0]
+    if RUNS[run][0]:
+        comp = STATIC
+    else:  # the thesis's chain: dynamic compensation over one motion period on the motion's axis
+        period = motion.get("period", 3.0)
+        comp = {**experiments.get("pitch_sin").params["compensator"], "window": round(period / DT),
+                "primary_axis": PRIMARY.get(scenario, 2)}
+    return {"motion_profile": motion, "compensator": dict(comp), "fuzzy_ekf": dict(ekf),
+            "gyro": {"seed": seeds[0]}, "platform": {"seed": seeds[1]}}
+
+
+def flat(params: dict) -> dict:
+    """{component: {parameter: value}} -> {"component.scalar": value} for master.simulate."""
+    return {f"{c}.{n}": v for c, values in params.items() for _, n, v in ssp_build.scalar_parameters(c, values)}
+
+
+def vec(r, name: str) -> np.ndarray:
+    return scoring.vec(r, name)
+
+
+def score_of(r, est: np.ndarray):
+    """(RMS, max) per axis of the attitude ``est`` (n, 3) of record r (scoring.py's window)."""
+    t = r["time"]
+    keep = t >= t[scoring.start_index(r)] + SKIP
+    s = scoring.error_stats(t[keep], est[keep], vec(r, scoring.TRUTH)[keep])
+    return s.rms, s.max
+
+
+def bias_check(r) -> tuple[np.ndarray, np.ndarray]:
+    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise; true = the mean of
+    rate_comp − rate_true over ±2.5 s around it (the low-frequency error of the rate the filter sees)."""
+    t, k0 = r["time"], scoring.start_index(r)
+    tb = t[k0] + BIAS_TIME
+    win = np.abs(t - tb) <= 2.5
+    true = np.mean(vec(r, "compensator.rate_comp")[win] - vec(r, "platform.rate_true")[win], axis=0)
+    return vec(r, "fuzzy_ekf.bias_est")[np.searchsorted(t, tb)], true
+
+
+def scores(r, run: str, peer_tuning: dict) -> dict:
+    """estimator -> (RMS, max) of one record of ``run``; the static bias_kf run also scores FK, the
+    static gyro and the peers on its signals, the fuzzy_ekf run the dynamically compensated gyro."""
+    out = {run: score_of(r, vec(r, "fuzzy_ekf.att_est"))}
+    if run == "bias_kf":
+        out["fk"] = score_of(r, vec(r, "platform.att_fk"))
+        out["gyro_static"] = score_of(r, vec(r, "compensator.att_gyro"))
+        u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
+        for name in PEERS:
+            out[name] = score_of(r, peers.PEERS[name](u, z, DT, k0, **peer_tuning[name]))
+    if run == "fuzzy_ekf":
+        out["gyro_dyn"] = score_of(r, vec(r, "compensator.att_gyro"))
+    return out
+
+
+# -- tuning and the oracle (chain) ---------------------------------------------------------------------
+def chain_base(scenario: str, seeds) -> np.ndarray:
+    """The static-compensation chain record of one scenario and seed pair (the bias filters re-step on it)."""
+    return chain.run_chain(parameters(scenario, seeds, "bias_kf", experiments.BEST_KF), STOP)
+
+
+def rerun_rms(base: np.ndarray, ekf: dict) -> np.ndarray:
+    """Per-axis RMS of the estimator FMU's core with ``ekf`` re-stepped on a chain record."""
+    r = chain.rerun(base, {"fuzzy_ekf": ekf}, ("fuzzy_ekf",))
+    return score_of(r, vec(r, "fuzzy_ekf.att_est"))[0]
+
+
+def chain_scores(scenario: str, seeds, runs=tuple(RUNS), stop_time: float = STOP, oracle_ekf=None) -> dict:
+    """estimator -> (RMS, max) of ``runs`` on one scenario and seed pair through the chain (the
+    co-simulation's cores, bit for bit; the reduced study of the tests)."""
+    out = {}
+    for run in runs:
+        ekf = RUNS[run][1] if RUNS[run][1] is not None else oracle_ekf
+        r = chain.run_chain(parameters(scenario, seeds, run, ekf), stop_time)
+        out.update(scores(r, run, peers.TUNED))
+    return out
+
+
+def coordinate_search(cost, start: dict, grids: dict, passes: int = 2) -> dict:
+    """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes,
+    each axis keeps its value of least cost(params) (an (3,) array); ``passes`` rounds."""
+    best = {k: np.array(v, dtype=float) for k, v in start.items()}
+    for _ in range(passes):
+        for name, grid in grids.items():
+            trial = [cost({**best, name: np.full(3, g)}) for g in grid]
+            best[name] = np.array([grid[i] for i in np.argmin(np.array(trial), axis=0)])
+    return {k: v.tolist() for k, v in best.items()}
+
+
+ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.25, 0.4)],
+                "bias_instability": [x * DEG / 3600 for x in (10, 50, 200, 1000, 5000)],
+                "arw": [x * DEG for x in (0.015, 0.05, 0.15)]}  # fixed Q/R: no rate-dependent term
+KF_GRIDS = {**ORACLE_GRIDS, "scale_error": [0.0, 0.01, 0.03, 0.1]}
+ADAPT_GRIDS = {"fk_error": KF_GRIDS["fk_error"], "bias_instability": KF_GRIDS["bias_instability"],
+               "adapt_time": [0.5, 2.0, 10.0, 30.0]}
+PEER_GRIDS = {
+    "complementary": {"tau": [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0]},
+    "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
+                    "q_b": [(x * DEG / 3600) ** 2 * 2 * DT / 20 for x in (10, 50, 200, 1000, 5000)]},
+}
+SCALAR_PEER_GRIDS = {"mahony": {"k_P": [0.1, 0.3, 1.0, 3.0, 10.0], "k_I": [0.01, 0.1, 1.0]},
+                     "madgwick": {"gain": [0.003, 0.01, 0.03, 0.1, 0.3]}}
+
+
+_BASES: list = []  # the tuning's chain records, inherited by the forked workers
+
+
+def _rerun_task(args) -> np.ndarray:
+    i, ekf = args
+    return rerun_rms(_BASES[i], ekf)
+
+
+def _peer_task(args) -> np.ndarray:
+    i, name, kw = args
+    r = _BASES[i]
+    u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
+    return score_of(r, peers.PEERS[name](u, z, DT, k0, **kw))[0]
+
+
+def oracle(scenario: str) -> dict:
+    """The oracle's FuzzyEKF parameters for ``scenario`` (search on ORACLE_SEEDS evaluation pairs)."""
+    bases = [chain_base(scenario, s) for s in EVAL_SEEDS[:ORACLE_SEEDS]]
+    start = {k: experiments.BEST_KF[k] for k in ORACLE_GRIDS}
+    found = coordinate_search(lambda v: sum(rerun_rms(b, {"filter": "bias_kf", **v}) for b in bases),
+                              start, ORACLE_GRIDS)
+    return {"filter": "bias_kf", **found}
+
+
+def tune(workers: int = 2) -> dict:
+    """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
+    peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs."""
+    import multiprocessing
+
+    keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
+    with ProcessPoolExecutor(workers) as pool:
+        _BASES[:] = list(pool.map(chain_base, *zip(*keys)))
+    fk = [score_of(b, vec(b, "platform.att_fk"))[0] for b in _BASES]
+    n = len(_BASES)
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        def kf_cost(fixed):
+            return lambda v: sum(x / f for x, f in zip(pool.map(_rerun_task, [(i, {**fixed, **v}) for i in range(n)]),
+                                                    fk))
+
+        def peer_cost(name, fixed):
+            return lambda v: sum(x / f for x, f in zip(pool.map(_peer_task, [(i, name, {**fixed, **v})
+                                                                             for i in range(n)]), fk))
+
+        out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
+            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS)}}
+        print(f"bias_kf: {out['bias_kf']!r}", flush=True)
+        fixed = {"filter": "adaptive_bias_kf", **{k: out["bias_kf"][k] for k in ("arw", "scale_error")}}
+        out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
+            kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS)}
+        print(f"adaptive_bias_kf: {out['adaptive_bias_kf']!r}", flush=True)
+        for name, grids in PEER_GRIDS.items():
+            start = {k: peers.TUNED[name][k] for k in grids}
+            out[name] = coordinate_search(peer_cost(name, {}), start, grids)
+            print(f"{name}: {out[name]!r}", flush=True)
+        for name, grids in SCALAR_PEER_GRIDS.items():  # one gain for all axes: least total cost
+            combos = [dict(zip(grids, c)) for c in np.array(np.meshgrid(*grids.values())).reshape(len(grids), -1)
+                      .T.tolist()]
+            costs = [float(np.sum(peer_cost(name, c)({}))) for c in combos]
+            out[name] = combos[int(np.argmin(costs))]
+            print(f"{name}: {out[name]!r}", flush=True)
+    return out
+
+
+# -- evaluation (co-simulation) ------------------------------------------------------------------------
+_SYSTEM = None
+
+
+def _cosim(task):
+    """One evaluation run through the FMUs; returns (key, scores, bias check, series or None)."""
+    global _SYSTEM
+    from . import master
+
+    scenario, seeds, run, ekf, ssp = task
+    if _SYSTEM is None:
+        _SYSTEM = master.System(ssp)
+    rec = ["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
+    r = _SYSTEM.simulate(STOP, record=rec, parameters=flat(parameters(scenario, seeds, run, ekf)), progress=False)
+    series = None
+    if seeds == EVAL_SEEDS[0] and scenario == "profile":
+        series = {f: vec(r, f) for f in FIELDS[:2] + ["fuzzy_ekf.att_est"]} | {"time": r["time"]}
+    bias = bias_check(r) if run in ("bias_kf", "adaptive_bias_kf") else None
+    return (scenario, seeds, run), scores(r, run, peers.TUNED), bias, series
+
+
+def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print) -> dict:
+    """Build the system, find the oracles, co-simulate every run; returns the raw results."""
+    t0 = time.perf_counter()
+    ssp_dir = ssp_build.build_system(WORK / "system")
+    ssp = ssp_dir / f"{experiments.DEFAULT}.ssp"
+    log(f"system built in {time.perf_counter() - t0:.0f} s; oracle search ({ORACLE_SEEDS} seed pairs, chain)")
+    with ProcessPoolExecutor(workers) as pool:
+        oracles = dict(zip(scenarios, pool.map(oracle, scenarios)))
+        log(f"oracles found at {time.perf_counter() - t0:.0f} s")
+        tasks = [(s, seed, run, oracles[s] if ekf is None else ekf, ssp)
+                 for s in scenarios for seed in seeds for run, (_, ekf) in RUNS.items()]
+        raw = {"oracles": oracles, "scores": {}, "bias": {}, "series": None}
+        for n, (key, sc, bias, series) in enumerate(pool.map(_cosim, tasks, chunksize=4), 1):
+            raw["scores"][key] = sc
+            if bias is not None:
+                raw["bias"][key] = bias
+            if series is not None:
+                raw["series"] = series
+            if n % 50 == 0 or n == len(tasks):
+                log(f"{n}/{len(tasks)} co-simulations, {time.perf_counter() - t0:.0f} s")
+    raw["wall"] = time.perf_counter() - t0
+    raw["seeds"], raw["scenarios"] = list(seeds), list(scenarios)
+    return raw
+
+
+# -- statistics and the report -----------------------------------------------------------------------
+T975 = {n: v for n, v in zip(range(1, 31), (12.71, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262,
+                                              2.228, 2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101,
+                                              2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052,
+                                              2.048, 2.045, 2.042))}
+
+
+def summary(raw: dict) -> dict:
+    """(scenario, estimator) -> dict(rms, rms_ci, max, max_ci, norm) over the seeds: mean and 95 % t
+    half-width per axis; norm = ‖mean RMS‖."""
+    out = {}
+    for scenario in raw["scenarios"]:
+        per = {}
+        for seeds in raw["seeds"]:
+            for run in RUNS:
+                for est, (rms, mx) in raw["scores"][(scenario, tuple(seeds), run)].items():
+                    per.setdefault(est, []).append((rms, mx))
+        for est, values in per.items():
+            a = np.array(values)  # (n, 2, 3)
+            n = len(a)
+            half = T975.get(n - 1, 1.96) * a.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.zeros((2, 3))
+            m = a.mean(axis=0)
+            out[(scenario, est)] = {"rms": m[0], "rms_ci": half[0], "max": m[1], "max_ci": half[1],
+                                    "norm": float(np.linalg.norm(m[0]))}
+    return out
+
+
+def estimators(stats) -> list[str]:
+    order = list(LABELS)
+    return [e for e in order if any(k[1] == e for k in stats)]
+
+
+def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
+    """The issue's targets: (target, met, numbers)."""
+    sc = raw["scenarios"]
+    peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
+    rows = []
+    r_or = {s: stats[(s, best)]["norm"] / stats[(s, "oracle")]["norm"] for s in sc}
+    rows.append((f"{best} RMS norm ≤ oracle on every scenario", all(v <= 1.0 for v in r_or.values()),
+                 ", ".join(f"{s} {v:.2f}" for s, v in r_or.items())))
+    r_pe = {s: stats[(s, best)]["norm"] / peer_best[s] for s in sc}
+    rows.append((f"{best} ≤ 0.9 × best peer on every scenario", all(v <= 0.9 for v in r_pe.values()),
+                 ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items())))
+    worse = [(s, ax, stats[(s, best)]["rms"][i] / stats[(s, "fk")]["rms"][i])
+             for s in sc for i, ax in enumerate(("roll", "pitch", "yaw"))]
+    bad = [w for w in worse if w[2] > 1.0]
+    rows.append((f"{best} never worse than FK on any axis", not bad,
+                 "worst " + ", ".join(f"{s} {ax} {v:.3f}" for s, ax, v in sorted(worse, key=lambda w: -w[2])[:4])))
+    half = [s for s in ("multisine", "profile") if s in sc]
+    r_th = {s: stats[(s, best)]["norm"] / stats[(s, "fuzzy_ekf")]["norm"] for s in half}
+    rows.append((f"{best} ≤ 0.5 × thesis fuzzy EKF on multisine and the profile", all(v <= 0.5 for v in r_th.values()),
+                 ", ".join(f"{s} {v:.2f}" for s, v in r_th.items())))
+    bi = system.port("gyro", "bias_instability").start[0]  # the gyro's B
+    checks = [(est, true) for (s, seeds, run), (est, true) in raw["bias"].items() if run == best]
+    big = [(e, t) for e, t in checks for i in range(3) if abs(t[i]) > 3 * bi]
+    errs = np.array([abs(e[i] - t[i]) / abs(t[i]) for e, t in checks for i in range(3) if abs(t[i]) > 3 * bi])
+    all_err = np.array([abs(e - t) for e, t in checks]) / DEG * 3600.0  # °/h
+    rows.append((f"{best} bias within 10 % {BIAS_TIME:.0f} s after the rise (axes with |bias| > 3B)",
+                 bool(errs.size) and bool(np.all(errs <= 0.1)),
+                 f"{len(big)} of {3 * len(checks)} axes have |bias| > 3B = {3 * bi / DEG * 3600:.0f} °/h"
+                 + (f"; their error median {np.median(errs):.0%}, max {errs.max():.0%}" if errs.size else "")
+                 + f"; |estimate − true| over all axes: median {np.median(all_err):.0f} °/h, "
+                   f"95th percentile {np.percentile(all_err, 95):.0f} °/h"))
+    return rows
+
+
+def report(raw: dict, best: str = "bias_kf") -> str:
+    stats = summary(raw)
+    sc, ests = raw["scenarios"], estimators(stats)
+    n = len(raw["seeds"])
+    peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
+    L = ["# Attitude estimators over nine motions (issue 12)", "",
+         f"`python -m gyroalign.study` ({raw['wall'] / 60:.0f} min wall on this 2-core machine): {n} evaluation seed "
+         f"pairs (gyro, platform) = {tuple(raw['seeds'][0])} … {tuple(raw['seeds'][-1])} per scenario, every run "
+         f"co-simulated through the five FMUs of the SSP system ({STOP:.0f} s, 10 ms, Gauss-Seidel). Scored as "
+         f"gyroalign/scoring.py from the rise of `running` + {SKIP:.0f} s: RMS and max |error| per axis (°), mean "
+         "over seeds ± the 95 % t interval; norm = ‖mean RMS‖.", "",
+         f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) come from `python -m gyroalign.study "
+         f"--tune` on the tuning seed pairs {TUNE_SEEDS} only. The oracle (bias_kf, fixed Q/R) is searched per "
+         f"scenario against the truth on the first {ORACLE_SEEDS} evaluation pairs through the chain, then "
+         "co-simulated like the rest. FK, the gyro-only stages and the peers are computed on the signals of the "
+         "co-simulated static-compensation run (the peers are benchmark code, gyroalign/peers.py, not FMUs); the "
+         "thesis's estimators run on dynamic compensation 1+2 over one motion period on the motion's axis.", "",
+         "## RMS norm (°) and ratios", "",
+         "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
+    for e in ests:
+        L.append(f"| {LABELS[e]} | " + " | ".join(f"{stats[(s, e)]['norm']:.4f}" for s in sc) + " |")
+    for ref, name in (("oracle", "oracle"), (None, "best peer")):
+        L.append(f"| **{best} / {name}** | " + " | ".join(
+            f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
+    L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
+    L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
+    L += ["", "![RMS norm per scenario](estimators.png)", "", "## Per axis: RMS and max (°), mean ± 95 % interval", ""]
+    for s in sc:
+        L += [f"### {s}", "", "| estimator | RMS roll | RMS pitch | RMS yaw | max roll | max pitch | max yaw | "
+              "norm / oracle | norm / best peer |", "|---|" + "---:|" * 8]
+        for e in ests:
+            st = stats[(s, e)]
+            cells = [f"{m:.4f} ± {h:.4f}" for m, h in zip(st["rms"], st["rms_ci"])]
+            cells += [f"{m:.3f} ± {h:.3f}" for m, h in zip(st["max"], st["max_ci"])]
+            cells += [f"{st['norm'] / stats[(s, 'oracle')]['norm']:.2f}", f"{st['norm'] / peer_best[s]:.2f}"]
+            L.append(f"| {LABELS[e]} | " + " | ".join(cells) + " |")
+        L.append("")
+    L += ["## Oracle parameters per scenario", "", "| scenario | fk_error (°) | bias_instability (°/h) | arw (°/√s) |",
+          "|---|---|---|---|"]
+    for s, o in raw["oracles"].items():
+        L.append(f"| {s} | {_fmt(o['fk_error'], 1 / DEG)} | {_fmt(o['bias_instability'], 3600 / DEG)} | "
+                 f"{_fmt(o['arw'], 1 / DEG)} |")
+    return "\n".join(L) + "\n"
+
+
+def _fmt(v, k) -> str:
+    return ", ".join(f"{x * k:.3g}" for x in v)
+
+
+def figure(raw: dict, best: str = "bias_kf") -> bytes:
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stats = summary(raw)
+    sc = raw["scenarios"]
+    shown = ["fk", "fuzzy_ekf", "filterpy_kf", "mahony", "complementary", "adaptive_bias_kf", best, "oracle"]
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(12, 8), gridspec_kw={"height_ratios": [3, 2]})
+    w = 0.8 / len(shown)
+    for j, e in enumerate(shown):
+        x = np.arange(len(sc)) + (j - len(shown) / 2 + 0.5) * w
+        ax.bar(x, [stats[(s, e)]["norm"] for s in sc], w, label=LABELS[e])
+    ax.set_xticks(np.arange(len(sc)), sc)
+    ax.set_yscale("log")
+    ax.set_ylabel("RMS error norm (°)")
+    ax.set_title(f"Attitude error over {len(raw['seeds'])} seed pairs (co-simulation)")
+    ax.legend(fontsize=7, ncol=2)
+    ser = raw["series"]
+    if ser is not None:
+        t = ser["time"]
+        truth = ser["platform.att_true"]
+        for f, lab in (("platform.att_fk", "FK"), ("fuzzy_ekf.att_est", best)):
+            bx.plot(t, np.degrees(wrap_angle(ser[f][:, 1] - truth[:, 1])), lw=0.7, label=lab)
+        bx.set_xlabel("time (s)")
+        bx.set_ylabel("pitch error (°)")
+        bx.set_title(f"Recorded-style profile, seed pair {tuple(raw['seeds'][0])}")
+        bx.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tune", action="store_true", help="print the frozen tunings from the tuning seed pairs")
+    ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    if args.tune:
+        for name, values in tune().items():
+            print(f"{name}: {values!r}")
+        return 0
+    raw = evaluate(EVAL_SEEDS[:args.seeds], workers=args.workers, log=lambda m: print(m, file=sys.stderr))
+    WORK.mkdir(parents=True, exist_ok=True)
+    (WORK / "raw.pickle").write_bytes(pickle.dumps(raw))
+    args.out.mkdir(parents=True, exist_ok=True)
+    atomic_write(args.out / "estimators.md", report(raw))
+    atomic_write(args.out / "estimators.png", figure(raw))
+    print(f"wrote {args.out / 'estimators.md'} and estimators.png ({raw['wall'] / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    raise SystemExit(main())
