@@ -127,15 +127,18 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
     """The runs of a sweep: experiment(s) (names or .ssp paths) × grid/zipped points × seeds."""
     exps = [experiment] if isinstance(experiment, (str, os.PathLike)) else list(experiment)
     pts = points(grid, zipped)
+    if not pts:
+        raise BatchError("nothing to run: a grid list is empty")
     seed_list = [None] if seeds is None else [_seed_triple(s) for s in seeds]
     runs = []
     for exp in map(str, exps):
         with master.System(exp) as s:
             known, guids = s.parameter_names(), s.guids
         names = expand(pts[0], known)
-        clash = sorted({n for ns in names.values() for n in ns} & set(SEEDS)) if seeds is not None else []
-        if clash:
-            raise BatchError(f"{clash[0]} is swept and also set by seeds")
+        scalars = [n for ns in names.values() for n in ns] + (list(SEEDS) if seeds is not None else [])
+        twice = sorted({n for n in scalars if scalars.count(n) > 1})
+        if twice:
+            raise BatchError(f"{twice[0]} is set twice (by two swept names, or swept and set by seeds)")
         for pt in pts:
             for sd in seed_list:
                 values = {n: v for given, v in pt.items() for n in names[given]}
@@ -248,9 +251,10 @@ def client(workers: int | None = None, scheduler: str | None = None):
         with Client(scheduler) as c:
             yield c
         return
+    # dashboard_address ":0": the scheduler's HTTP server on a free port (8787 may be another cluster's)
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
             LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                         dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
+                         dashboard_address=":0", silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
         yield c
 
 
@@ -309,7 +313,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
                     journal.write(json.dumps(row, default=_json) + "\n")
                     journal.flush()
     table = pd.DataFrame([rows[r.key] for r in runs], columns=_columns(runs))
-    table[list(SEEDS)] = table[list(SEEDS)].astype("Int64")  # missing (the experiment's own seeds) stays empty
+    table[[*SEEDS, "pid"]] = table[[*SEEDS, "pid"]].astype("Int64")  # missing (own seeds, crashed worker): empty
     if out is not None:
         atomic_write(out / TABLE_CSV, table.to_csv(index=False))
         buf = io.BytesIO()

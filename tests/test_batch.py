@@ -22,7 +22,7 @@ def pitch(tmp_path_factory):
 def scheduler():
     from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         yield cluster.scheduler_address
 
 
@@ -111,6 +111,8 @@ def test_unknown_names_suggest_the_close_ones(pitch, tmp_path, capsys):
         batch.plan(pitch, grid={"gyro.bias": [0.0]})
     with pytest.raises(batch.BatchError, match=re.escape("did you mean gyro.arw[1]")):
         batch.plan(pitch, grid={"gyro.arww[1]": [0.0]})
+    with pytest.raises(batch.BatchError, match=re.escape("gyro.arw[2] is set twice")):
+        batch.plan(pitch, grid={"gyro.arw[*]": [0.001], "gyro.arw[2]": [0.002]})
     with pytest.raises(master.SimulationError, match=re.escape(elements)):
         master.simulate(pitch, stop_time=0.1, parameters={"gyro.bias": 0.0}, progress=False)
     assert cli.main(["sweep", str(pitch), "--set", "gyro.bias=0,1", "-o", str(tmp_path)]) == 2

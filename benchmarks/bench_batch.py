@@ -1,0 +1,184 @@
+"""Batch co-simulation on Dask (gyroalign.batch), every figure measured in this one run.
+
+- per-run overhead against one 60 s pitch_sin run, in this process: a cold run (master.simulate:
+  read the .ssp, unpack and load five FMUs, instantiate, initialise) and a warm one (a loaded
+  master.System: instantiate and initialise only — what a batch worker pays per run), stop time 0;
+- throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
+  workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
+  CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere);
+- with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the default
+  cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker.
+
+The load average is printed before and after each part (a shared machine). ``--write FILE`` puts the
+output into FILE's "## Batch simulations" section (other sections untouched).
+
+    python benchmarks/bench_batch.py [--stop-time 60] [--runs 3] [--repeat 3] [--monte-carlo 1000]
+                                     [--write results/benchmarks.md]
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import re
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from gyroalign import batch, master, ssp_build
+
+SECTION = "## Batch simulations (benchmarks/bench_batch.py)"
+
+
+def load() -> str:
+    return "load average " + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+
+
+def spread(xs, fmt="{:.3g}") -> str:
+    """median [min … max] (n)."""
+    return f"{fmt.format(statistics.median(xs))} [{fmt.format(min(xs))} … {fmt.format(max(xs))}] (n={len(xs)})"
+
+
+def cpu_seconds() -> float:
+    return time.process_time()
+
+
+def peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def overhead(ssp: Path, stop_time: float, repeat: int) -> None:
+    cold, warm, full = [], [], []
+    with master.System(ssp) as s:
+        for _ in range(repeat):
+            t = time.perf_counter()
+            master.simulate(ssp, stop_time=0.0, progress=False)
+            cold.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            s.simulate(0.0, progress=False)
+            warm.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            s.simulate(stop_time, progress=False)
+            full.append(time.perf_counter() - t)
+    ratio = [c / f for c, f in zip(cold, full)], [w / f for w, f in zip(warm, full)]
+    print(f"per-run overhead against one {stop_time:g} s run (in this process, alternating):")
+    print(f"  {stop_time:g} s run (loaded system)       : {spread(full)} s")
+    print(f"  cold run, stop time 0 (master.simulate): {spread(cold)} s = {spread([100 * x for x in ratio[0]])} %")
+    print(f"  warm run, stop time 0 (loaded System)  : {spread(warm)} s = {spread([100 * x for x in ratio[1]])} %")
+
+
+def timed_batch(ssp: Path, address: str, seeds, stop_time: float) -> tuple[float, float, object]:
+    """(wall s, CPU s the workers used, table) of one batch on the cluster at ``address``."""
+    from dask.distributed import Client
+
+    runs = batch.plan(ssp, seeds=seeds, stop_time=stop_time)
+    with Client(address) as c:
+        cpu0 = sum(c.run(cpu_seconds).values())
+        t = time.perf_counter()
+        table = batch.run(runs, scheduler=address, show_progress=False)
+        wall = time.perf_counter() - t
+        cpu = sum(c.run(cpu_seconds).values()) - cpu0
+    if (table["status"] != "ok").any():
+        raise RuntimeError(f"runs failed: {table.loc[table['status'] != 'ok', 'error'].tolist()}")
+    return wall, cpu, table
+
+
+def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
+    from dask.distributed import LocalCluster
+
+    print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers:")
+    with contextlib.ExitStack() as stack:
+        t = time.perf_counter()
+        clusters = {n: stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                        dashboard_address=":0", silence_logs=40))
+                    for n in (1, 2)}
+        print(f"  two LocalClusters (1 and 2 workers) started in {time.perf_counter() - t:.1f} s")
+        thr, share, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
+        seed = 1
+        for _ in range(repeat):
+            for n, cluster in clusters.items():
+                seeds = range(seed, seed + n * runs)
+                seed += n * runs
+                wall, cpu, table = timed_batch(ssp, cluster.scheduler_address, seeds, stop_time)
+                thr[n].append(n * runs * stop_time / wall)
+                share[n].append(cpu / (wall * n))
+                per_run[n] += table["wall_s"].tolist()
+            print(f"    pair {len(thr[1])}: {thr[1][-1]:.1f} / {thr[2][-1]:.1f} simulated s per wall s, "
+                  f"efficiency {100 * thr[2][-1] / (2 * thr[1][-1]):.0f} %; {load()}")
+    eff = [100 * b / (2 * a) for a, b in zip(thr[1], thr[2])]
+    for n in (1, 2):
+        print(f"  {n} worker{'s' if n > 1 else ' '}: {spread(thr[n])} simulated s / wall s; "
+              f"one run {spread(per_run[n])} s; CPU per worker per wall s {spread(share[n], '{:.2f}')}")
+    print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
+
+
+def monte_carlo(ssp: Path, stop_time: float, n: int) -> None:
+    runs = batch.plan(ssp, seeds=range(1, n + 1), stop_time=stop_time)
+    workers = batch.default_workers()
+    with tempfile.TemporaryDirectory() as out, batch.client() as c:
+        t = time.perf_counter()
+        table = batch.run(runs, out, scheduler=c.cluster.scheduler_address, show_progress=True)
+        wall = time.perf_counter() - t
+        rss = sorted(c.run(peak_rss_mib).values())
+    ok = int((table["status"] == "ok").sum())
+    print(f"Monte Carlo: {n} runs of {stop_time:g} s pitch_sin (seeds 1 … {n}), {workers} workers, rows streamed "
+          f"to disk:")
+    print(f"  wall {wall:.0f} s ({wall / 60:.1f} min), {ok} ok / {n - ok} failed, "
+          f"{n * stop_time / wall:.1f} simulated s per wall s, one run {spread(table['wall_s'].tolist())} s")
+    print(f"  peak RSS per worker: {', '.join(f'{x:.0f}' for x in rss)} MiB; this process {peak_rss_mib():.0f} MiB")
+    ekf = table[[f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]]
+    print("  fuzzy EKF RMS (deg) over the seeds, roll / pitch / yaw: mean "
+          + " / ".join(f"{x:.4g}" for x in ekf.mean()) + ", SD " + " / ".join(f"{x:.2g}" for x in ekf.std()))
+
+
+def write_section(path: Path, text: str) -> None:
+    """Replace (or append) this benchmark's section of ``path``, leaving the other sections alone."""
+    old = path.read_text() if path.is_file() else "# Benchmarks\n\nEach section is written by the script it names.\n"
+    body = f"{SECTION}\n\n```\n{text.rstrip()}\n```\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    new = pattern.sub(lambda _: body + "\n", old) if pattern.search(old) else old.rstrip("\n") + "\n\n" + body
+    path.write_text(new.rstrip("\n") + "\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stop-time", type=float, default=60.0, help="s per run (default 60)")
+    ap.add_argument("--runs", type=int, default=3, help="runs per worker in each throughput batch")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions (overhead: 2 × this)")
+    ap.add_argument("--monte-carlo", type=int, metavar="N", help="also an N-run Monte Carlo (e.g. 1000)")
+    ap.add_argument("--write", type=Path, metavar="FILE", help="also write the output into FILE's section")
+    args = ap.parse_args(argv)
+    buf = io.StringIO()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(Tee(sys.stdout, buf)):
+        ssp = ssp_build.build_system(Path(tmp)) / "pitch_sin.ssp"
+        print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, {load()}")
+        overhead(ssp, args.stop_time, 2 * args.repeat)
+        print(f"  {load()}")
+        throughput(ssp, args.stop_time, args.runs, args.repeat)
+        if args.monte_carlo:
+            monte_carlo(ssp, args.stop_time, args.monte_carlo)
+        print(f"end: {load()}")
+    if args.write:
+        write_section(args.write, buf.getvalue())
+    return 0
+
+
+class Tee(io.TextIOBase):
+    """Writes to several streams."""
+
+    def __init__(self, *streams):
+        self.streams = streams
+
+    def write(self, s: str) -> int:
+        for st in self.streams:
+            st.write(s)
+            st.flush()
+        return len(s)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
