@@ -173,3 +173,7 @@ def signal_starts(ports, causality: str) -> list[float]:
 EULER = ("roll", "pitch", "yaw")
 AXES = ("x", "y", "z")
 POSE = ("x", "y", "z", "roll", "pitch", "yaw")
+# Valid range of a Z-Y-X attitude signal: pitch within ±90° (the Euler singularity); roll and yaw
+# within one turn either way (estimators and FK may carry them unwrapped).
+EULER_MIN = (-2.0 * math.pi, -math.pi / 2, -2.0 * math.pi)
+EULER_MAX = (2.0 * math.pi, math.pi / 2, 2.0 * math.pi)

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from ..common.core import Core
-from ..common.ports import AXES, EULER, Port
+from ..common.ports import AXES, EULER, EULER_MAX, EULER_MIN, Port
 from ..common.rotation import euler_from_quat, quat_from_euler, quat_step
 from .compensation import DYN2_METHODS, STATIC_MODES, DynamicCompensation, StaticCompensation
 from .filter import lowpass_rk4, rk4_stable
@@ -33,12 +33,15 @@ class Compensator(Core):
     """Gyro volts → compensated body rates and the gyro-only attitude."""
 
     PORTS = (
-        Port("V_ref", "parameter", "Null (zero-rate) voltage Gyro_Vref", unit="V", start=(2.5, 2.5, 2.5), **V3),
-        Port("SF", "parameter", "Scale factor SFg", unit="V/(rad/s)", start=(SF_ADXRS150,) * 3, **V3),
-        Port("C_comp", "parameter", "Basic compensation voltage Gyro_Comp_g", unit="V", start=(0.0, 0.0, 0.0), **V3),
+        Port("V_ref", "parameter", "Null (zero-rate) voltage Gyro_Vref", unit="V", start=(2.5, 2.5, 2.5),
+             min=-10.0, max=10.0, **V3),
+        Port("SF", "parameter", "Scale factor SFg", unit="V/(rad/s)", start=(SF_ADXRS150,) * 3,
+             min=1e-4, max=10.0, **V3),
+        Port("C_comp", "parameter", "Basic compensation voltage Gyro_Comp_g", unit="V", start=(0.0, 0.0, 0.0),
+             min=-1.0, max=1.0, **V3),
         Port("omega_n", "parameter", "Low-pass natural frequency", unit="rad/s",
-             start=(2 * math.pi * 20.0,) * 3, **V3),
-        Port("zeta", "parameter", "Low-pass damping ratio", start=(math.sqrt(0.5),) * 3, **V3),
+             start=(2 * math.pi * 20.0,) * 3, min=0.1, max=2 * math.pi * 200.0, **V3),
+        Port("zeta", "parameter", "Low-pass damping ratio", start=(math.sqrt(0.5),) * 3, min=0.05, max=10.0, **V3),
         Port("lowpass", "parameter", "Low-pass filter on (off: the raw rate goes on, figs 4-1/4-2)", type="Boolean",
              unit="", start=True),
         Port("static_mode", "parameter", "Static compensation: off, offline (bias_offline, from many rest runs) "
@@ -55,15 +58,16 @@ class Compensator(Core):
         Port("dyn2_method", "parameter", "Dynamic-2 slope: endpoints (thesis: start/end samples) or window_means "
              "(difference of consecutive window means)", type="String", unit="", start="endpoints"),
         Port("window", "parameter", "Dynamic compensation window (one motion period)", type="Integer", unit="",
-             start=300),
+             start=300, min=1, max=1_000_000),
         Port("dyn_skip", "parameter", "Windows after the rise whose mean/slope is not used (the smooth start and "
              "the mechanism's ringing after it are not periods of the steady motion; 0 = literal thesis)",
-             type="Integer", unit="", start=2),
+             type="Integer", unit="", start=2, min=0, max=1_000_000),
         Port("primary_axis", "parameter", "Primary sensing axis of the motion (1 = x, 2 = y, 3 = z)",
-             type="Integer", unit="", start=2),
+             type="Integer", unit="", start=2, min=1, max=3),
         Port("att0", "parameter", "Initial attitude", unit="rad", start=(0.0, 0.0, 0.0),
-             shape=(3,), labels=EULER, display_unit="deg"),
-        Port("volts", "input", "Gyro output voltage", unit="V", start=(2.5, 2.5, 2.5), **V3),
+             shape=(3,), labels=EULER, display_unit="deg", min=EULER_MIN,
+             max=EULER_MAX),
+        Port("volts", "input", "Gyro output voltage", unit="V", start=(2.5, 2.5, 2.5), min=-10.0, max=10.0, **V3),
         Port("running", "input", "Motion has started (Ethernet trigger)", type="Boolean", unit="", start=False),
         Port("rate_raw", "output", "Rate from volts", unit="rad/s", start=(0.0, 0.0, 0.0), **V3),
         Port("rate_filt", "output", "Low-pass filtered rate", unit="rad/s", start=(0.0, 0.0, 0.0), **V3),
@@ -77,12 +81,9 @@ class Compensator(Core):
 
     def _configure(self) -> None:
         p = self.p
-        self.require("SF", bool(np.all(p["SF"] != 0)), "must be non-zero")
-        self.require_positive("omega_n", "zeta", "window")
-        self.require_nonnegative("dyn_skip")
+        # ranges of single values: the ports' min/max (checked by Core)
         self.require("static_mode", p["static_mode"] in STATIC_MODES, f"must be one of {', '.join(STATIC_MODES)}")
         self.require("dyn2_method", p["dyn2_method"] in DYN2_METHODS, f"must be one of {', '.join(DYN2_METHODS)}")
-        self.require("primary_axis", p["primary_axis"] in (1, 2, 3), "must be 1, 2 or 3")
         self._offset = [float(c - v) for c, v in zip(p["C_comp"], p["V_ref"])]
         self._sf = [float(s) for s in p["SF"]]
         self._wn = [float(w) for w in p["omega_n"]]

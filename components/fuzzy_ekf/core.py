@@ -21,7 +21,7 @@ from collections import deque
 import numpy as np
 
 from ..common.core import Core
-from ..common.ports import EULER, Port
+from ..common.ports import EULER, EULER_MAX, EULER_MIN, Port
 from ..common.rotation import wrap_angle
 from . import ekf
 from .bias_kf import BiasKF
@@ -52,17 +52,22 @@ class FuzzyEKF(Core):
              start="thesis"),
         Port("weighting", "parameter", "Q/R weights: fixed (alpha = beta = 0), thesis (alpha = beta = fuzzy) "
              "or ratio (alpha = fuzzy, beta = -fuzzy)", type="String", unit="", start="thesis"),
-        Port("Q", "parameter", "Process noise variance per step (diagonal)", unit="rad2", start=Q_DEFAULT, **A3),
-        Port("R", "parameter", "Measurement noise variance (diagonal)", unit="rad2", start=(1e-5,) * 3, **A3),
+        Port("Q", "parameter", "Process noise variance per step (diagonal)", unit="rad2", start=Q_DEFAULT,
+             min=0.0, max=1.0, **A3),
+        Port("R", "parameter", "Measurement noise variance (diagonal)", unit="rad2", start=(1e-5,) * 3, min=1e-15,
+             max=1.0, **A3),
         Port("x0", "parameter", "Initial attitude estimate (eq. 3.21)", unit="rad", start=(0.0,) * 3,
-             display_unit="deg", **A3),
-        Port("P0", "parameter", "Initial covariance diagonal (eq. 3.22)", unit="rad2", start=(0.0,) * 3, **A3),
+             display_unit="deg", min=EULER_MIN, max=EULER_MAX, **A3),
+        Port("P0", "parameter", "Initial covariance diagonal (eq. 3.22)", unit="rad2", start=(0.0,) * 3,
+             min=0.0, max=10.0, **A3),
         Port("e_scale", "parameter", "Innovation that maps to 1 on the fuzzy universe", unit="rad",
-             start=(DEG,) * 3, display_unit="deg", **A3),
-        Port("weight_floor", "parameter", "Lower limit of 1 + alpha and 1 + beta", start=0.05),
+             start=(DEG,) * 3, display_unit="deg", min=1e-6, max=1.0, **A3),
+        Port("weight_floor", "parameter", "Lower limit of 1 + alpha and 1 + beta", start=0.05, min=1e-3,
+             max=1.0),
         Port("theta_max", "parameter", "Pitch beyond which the Euler state is flagged singular", unit="rad",
-             start=85.0 * DEG, display_unit="deg"),
-        Port("meas_delay", "parameter", "Delay of att_meas (Ethernet), samples", type="Integer", unit="", start=0),
+             start=85.0 * DEG, display_unit="deg", min=0.01, max=89.9 * DEG),
+        Port("meas_delay", "parameter", "Delay of att_meas (Ethernet), samples", type="Integer", unit="", start=0,
+             min=0, max=1000),
         Port("arw", "parameter", "bias filters: gyro angle random walk N", unit="rad/s0.5", start=(0.05 * DEG,) * 3,
              display_unit="deg/s0.5", min=0.0, **V3),
         Port("bias_instability", "parameter", "bias filters: gyro bias instability B", unit="rad/s",
@@ -84,7 +89,7 @@ class FuzzyEKF(Core):
         Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s",
              start=(10.0,) * 3, min=1e-3, **A3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
-             labels=("x", "y", "z")),
+             labels=("x", "y", "z"), min=-50.0, max=50.0),
         Port("att_meas", "input", "Forward-kinematics attitude", unit="rad", start=(0.0,) * 3, display_unit="deg",
              **A3),
         Port("running", "input", "Motion has started (Ethernet trigger)", type="Boolean", unit="", start=False),
@@ -105,10 +110,7 @@ class FuzzyEKF(Core):
         self.require("filter", p["filter"] in FILTERS, f"must be one of {', '.join(FILTERS)}")
         self.require("mode", p["mode"] in MODES, f"must be one of {', '.join(MODES)}")
         self.require("weighting", p["weighting"] in WEIGHTINGS, f"must be one of {', '.join(WEIGHTINGS)}")
-        self.require_nonnegative("Q", "P0", "meas_delay")
-        self.require_positive("R", "e_scale", "weight_floor", "theta_max")
-        self.require("weight_floor", p["weight_floor"] <= 1.0, "must be <= 1")
-        self.require("theta_max", p["theta_max"] < math.pi / 2, "must be < pi/2")
+        # ranges of single values: the ports' min/max (checked by Core)
         self._q = [float(v) for v in p["Q"]]
         self._r = [float(v) for v in p["R"]]
         self._inv_scale = [1.0 / float(v) for v in p["e_scale"]]

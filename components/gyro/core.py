@@ -88,7 +88,7 @@ PORTS = (
     Port("rate_true", "input", "true body rate (p q r)", unit="rad/s", shape=(3,), start=(0.0, 0.0, 0.0),
          display_unit="deg/s", labels=AXES, min=-50.0, max=50.0),
     Port("att_true", "input", "true attitude (Z-Y-X)", unit="rad", shape=(3,), start=(0.0, 0.0, 0.0),
-         display_unit="deg", labels=EULER, min=(-math.pi, -math.pi / 2, -math.pi), max=(math.pi, math.pi / 2, math.pi)),
+         display_unit="deg", labels=EULER),
     Port("volts", "output", "gyro voltage after the A/D", unit="V", shape=(3,), start=(2.5, 2.5, 2.5), labels=AXES),
     Port("temperature", "output", "gyro temperature T", unit="K", start=298.15, display_unit="degC"),
 )

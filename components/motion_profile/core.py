@@ -37,21 +37,25 @@ class MotionProfile(Core):
     PORTS = (
         Port("scenario", "parameter", "motion: " + ", ".join(SCENARIOS), "", "pitch_sin", type="String"),
         Port("amplitude", "parameter", "amplitude of roll_sin, pitch_sin, yaw_sin", "rad", 10.0 * DEG,
-             display_unit="deg"),
-        Port("heave_amplitude", "parameter", "amplitude of heave_sin", "m", 0.03, display_unit="mm"),
-        Port("period", "parameter", "period of the single-axis sines", "s", 3.0),
-        Port("t_rest", "parameter", "rest at the work point before motion (static-calibration window)", "s", 5.0),
-        Port("t_ramp", "parameter", "duration of the smooth start", "s", 3.0),
+             display_unit="deg", min=0.0, max=45.0 * DEG),
+        Port("heave_amplitude", "parameter", "amplitude of heave_sin", "m", 0.03, display_unit="mm", min=0.0, max=0.5),
+        Port("period", "parameter", "period of the single-axis sines", "s", 3.0, min=0.02, max=3600.0),
+        Port("t_rest", "parameter", "rest at the work point before motion (static-calibration window)", "s", 5.0,
+             min=0.0, max=3600.0),
+        Port("t_ramp", "parameter", "duration of the smooth start", "s", 3.0, min=0.01, max=600.0),
         Port("multisine_peak", "parameter", "multisine peak offset per axis (envelope)", "1",
              (0.02, 0.02, 0.02, 5.0 * DEG, 5.0 * DEG, 5.0 * DEG), shape=(6,),
-             labels=("x", "y", "z", "roll", "pitch", "yaw")),
+             labels=("x", "y", "z", "roll", "pitch", "yaw"), min=0.0, max=(0.5,) * 3 + (45.0 * DEG,) * 3),
         Port("csv_path", "parameter", "recorded motion file for scenario csv (t,x,y,z,roll,pitch,yaw)", "", "",
              type="String"),
-        Port("work_position", "parameter", "work point position (= platform home)", "m", (0.0, 0.0, 0.50),
-             shape=(3,), display_unit="mm", labels=("x", "y", "z")),
+        Port("work_position", "parameter", "work point position (= platform home; above the base)", "m",
+             (0.0, 0.0, 0.50), shape=(3,), display_unit="mm", labels=("x", "y", "z"),
+             min=(-5.0, -5.0, 1e-3), max=(5.0, 5.0, 10.0)),
         Port("work_attitude", "parameter", "work point attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
-             display_unit="deg", labels=EULER),
-        Port("seed", "parameter", "seed of the multisine phases", "", 0, type="Integer"),
+             display_unit="deg", labels=EULER, min=(-math.pi / 4, -math.pi / 4, -math.pi),
+             max=(math.pi / 4, math.pi / 4, math.pi)),
+        Port("seed", "parameter", "seed of the multisine phases", "", 0, type="Integer", min=0,
+             max=2**31 - 1),
         Port("pos_cmd", "output", "commanded plate position", "m", (0.0, 0.0, 0.50), shape=(3,),
              display_unit="mm", labels=("x", "y", "z")),
         Port("att_cmd", "output", "commanded plate attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
@@ -63,8 +67,7 @@ class MotionProfile(Core):
         p = self.p
         if p["scenario"] not in SCENARIOS:
             raise ParameterError("scenario", p["scenario"], f"unknown; known: {', '.join(SCENARIOS)}")
-        self.require_positive("period", "t_ramp")
-        self.require_nonnegative("amplitude", "heave_amplitude", "t_rest", "multisine_peak")
+        # ranges of single values: the ports' min/max (checked by Core)
         self.work = np.concatenate([p["work_position"], p["work_attitude"]])
         name = p["scenario"]
         if name == "csv":
