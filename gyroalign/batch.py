@@ -14,10 +14,11 @@ crashed worker — becomes a row with status ``error`` and its message; the othe
 
 The table: one row per run — ``experiment``, the swept parameters, the seeds, ``status``,
 ``error``, ``<estimate>.<rms|max|drift>.<axis>`` of every attitude estimate against the truth
-(gyroalign/scoring.py: RMS and max |e| in °, drift in °/min) and ``wall_s``. With an output folder
-each finished row is appended to ``runs.jsonl`` as it arrives; a rerun into that folder skips the
-runs already there with status ok (the key: a hash of the run and the FMUs' GUIDs). At the end:
-``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``, ``signals/<key>.parquet`` per run.
+(gyroalign/scoring.py: RMS and max |e| in °, drift in °/min), ``wall_s`` and the worker's ``pid``.
+With an output folder each finished row is appended to ``runs.jsonl`` as it arrives; a rerun into
+that folder skips the runs already there with status ok (the key: a hash of the run and the FMUs'
+GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``,
+``signals/<key>.parquet`` per run.
 """
 from __future__ import annotations
 
