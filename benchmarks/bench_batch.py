@@ -5,7 +5,8 @@
   master.System: instantiate and initialise only — what a batch worker pays per run), stop time 0;
 - throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
   workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
-  CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere);
+  CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
+  the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows;
 - with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the default
   cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker.
 
@@ -97,7 +98,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                                                         dashboard_address=":0", silence_logs=40))
                     for n in (1, 2)}
         print(f"  two LocalClusters (1 and 2 workers) started in {time.perf_counter() - t:.1f} s")
-        thr, share, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
+        thr, share, per_cpu, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
         seed = 1
         for _ in range(repeat):
             for n, cluster in clusters.items():
@@ -106,29 +107,37 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                 wall, cpu, table = timed_batch(ssp, cluster.scheduler_address, seeds, stop_time)
                 thr[n].append(n * runs * stop_time / wall)
                 share[n].append(cpu / (wall * n))
+                per_cpu[n].append(n * runs * stop_time / cpu)
                 per_run[n] += table["wall_s"].tolist()
             print(f"    pair {len(thr[1])}: {thr[1][-1]:.1f} / {thr[2][-1]:.1f} simulated s per wall s, "
                   f"efficiency {100 * thr[2][-1] / (2 * thr[1][-1]):.0f} %; {load()}")
     eff = [100 * b / (2 * a) for a, b in zip(thr[1], thr[2])]
+    eff_cpu = [100 * b / a for a, b in zip(per_cpu[1], per_cpu[2])]
     for n in (1, 2):
         print(f"  {n} worker{'s' if n > 1 else ' '}: {spread(thr[n])} simulated s / wall s; "
-              f"one run {spread(per_run[n])} s; CPU per worker per wall s {spread(share[n], '{:.2f}')}")
+              f"one run {spread(per_run[n])} s; CPU per worker per wall s {spread(share[n], '{:.2f}')}; "
+              f"{spread(per_cpu[n])} simulated s / worker CPU s")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
+    print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
 
 
 def monte_carlo(ssp: Path, stop_time: float, n: int) -> None:
     runs = batch.plan(ssp, seeds=range(1, n + 1), stop_time=stop_time)
     workers = batch.default_workers()
     with tempfile.TemporaryDirectory() as out, batch.client() as c:
+        cpu0 = sum(c.run(cpu_seconds).values())
         t = time.perf_counter()
         table = batch.run(runs, out, scheduler=c.cluster.scheduler_address, show_progress=True)
         wall = time.perf_counter() - t
+        cpu = sum(c.run(cpu_seconds).values()) - cpu0
         rss = sorted(c.run(peak_rss_mib).values())
     ok = int((table["status"] == "ok").sum())
     print(f"Monte Carlo: {n} runs of {stop_time:g} s pitch_sin (seeds 1 … {n}), {workers} workers, rows streamed "
           f"to disk:")
     print(f"  wall {wall:.0f} s ({wall / 60:.1f} min), {ok} ok / {n - ok} failed, "
           f"{n * stop_time / wall:.1f} simulated s per wall s, one run {spread(table['wall_s'].tolist())} s")
+    print(f"  CPU per worker per wall s {cpu / (wall * workers):.2f}; {n * stop_time / cpu:.1f} simulated s per "
+          "worker CPU s")
     print(f"  peak RSS per worker: {', '.join(f'{x:.0f}' for x in rss)} MiB; this process {peak_rss_mib():.0f} MiB")
     ekf = table[[f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]]
     print("  fuzzy EKF RMS (deg) over the seeds, roll / pitch / yaw: mean "
