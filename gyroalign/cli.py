@@ -185,7 +185,75 @@ def cmd_main(sub) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main]
+def cmd_calibrate(sub) -> None:
+    """calibrate: the offline static calibration from many rest runs (thesis §3.2.1), written as an .ssv."""
+    from . import calibration, static_calibration
+
+    p = sub.add_parser("calibrate", help="offline static calibration: mean rest rate of many gyro switch-ons")
+    p.add_argument("--runs", type=int, default=len(static_calibration.SEEDS), help="rest runs (default: %(default)s)")
+    p.add_argument("--first-seed", type=int, default=static_calibration.SEEDS[0],
+                   help="gyro seed of the first run; run i uses first + i (default: %(default)s)")
+    p.add_argument("--stop-time", type=float, default=static_calibration.STOP_TIME, help="s per run")
+    p.add_argument("--output", "-o", type=Path, default=calibration.STATIC, help="the .ssv (default: %(default)s)")
+
+    def run(args) -> int:
+        from .scoring import DEG
+
+        if args.runs < 2:
+            print("error: --runs must be >= 2 (the calibration's SD needs two)", file=sys.stderr)
+            return 2
+        cal = static_calibration.calibrate(range(args.first_seed, args.first_seed + args.runs), args.stop_time)
+        for label, v in (("bias", cal.bias), ("run-to-run SD", cal.sd), ("standard error", cal.se)):
+            print(f"{label} (x, y, z): {', '.join(f'{x * DEG:.4f}' for x in v)} °/s")
+        print(static_calibration.write(cal, args.output))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+def cmd_align(sub) -> None:
+    """align: the alignment experiment (roll, pitch, yaw sines) and its least-squares fit (thesis §3.1)."""
+    from . import alignment, calibration
+
+    p = sub.add_parser("align", help="identify the gyro's misalignment, scale factors and biases from roll, pitch "
+                       "and yaw sines; write the compensator's align_matrix as .ssv")
+    p.add_argument("--seed", type=int, default=alignment.SEED, help="gyro seed of the first run (default: %(default)s)")
+    p.add_argument("--amplitude", type=float, default=alignment.AMPLITUDE_DEG, help="degrees (default: %(default)s)")
+    p.add_argument("--stop-time", type=float, default=alignment.STOP_TIME, help="s per run (default: %(default)s)")
+    p.add_argument("--mounting", type=Path, default=calibration.MOUNTING, help="the .ssv of (I + M)^-1")
+    p.add_argument("--full", type=Path, default=calibration.FULL, help="the .ssv of K^-1")
+
+    def run(args) -> int:
+        f = alignment.fit(alignment.records(args.seed, args.amplitude / alignment.DEG, args.stop_time))
+        print(alignment.report(f))
+        print(alignment.write(f, "mounting", args.mounting))
+        print(alignment.write(f, "full", args.full))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+def cmd_faults(sub) -> None:
+    """faults: inject every bad parameter, input and call sequence into every FMU; write the table."""
+    p = sub.add_parser("faults", help="fault injection from the port declarations; writes results/faults.md")
+    p.add_argument("--fmu-dir", type=Path, default=BUILD_FMUS, help="where the FMUs are (default: build/fmus)")
+    p.add_argument("--output", "-o", type=Path, default=Path("results") / "faults.md", help="the report")
+
+    def run(args) -> int:
+        from . import faults
+        from .files import atomic_write
+
+        rows = faults.run(args.fmu_dir)
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(args.output, faults.report(rows))
+        bad = [r for r in rows if not r.passed]
+        print(f"{len(rows)} cases, {len(rows) - len(bad)} passed -> {args.output}")
+        return 1 if bad else 0
+
+    p.set_defaults(func=run)
+
+
+COMMANDS = [cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate, cmd_align, cmd_faults]
 
 
 def main(argv=None) -> int:

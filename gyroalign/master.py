@@ -305,7 +305,7 @@ def _instantiate(inst: _Instance, values: list, stop_time: float) -> None:
 
     def logger(env, instance, status, category, message):
         if status > 1:
-            inst.log.append(message.decode(errors="replace"))
+            inst.log.append(message.decode(errors="replace").replace("%%", "%"))  # text, escaped as a format
 
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(logger)

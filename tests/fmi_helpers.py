@@ -13,7 +13,7 @@ class Log:
         self.records = []
 
     def __call__(self, env, instance, status, category, message):
-        self.records.append((status, message.decode()))
+        self.records.append((status, message.decode().replace("%%", "%")))  # the FMU escapes text as a format
 
     def find(self, status, text):
         return [m for s, m in self.records if s == status and text in m]

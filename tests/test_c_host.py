@@ -142,7 +142,7 @@ FMPY_SCRIPT = textwrap.dedent("""
     d = extract(fmu)
     f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName="x")
-    if mode == "python-logger":
+    if mode != "default-logger":
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
@@ -154,7 +154,8 @@ FMPY_SCRIPT = textwrap.dedent("""
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         from ctypes import byref
-        addLoggerProxy(byref(cb))
+        if mode == "python-logger":  # as fmpy's simulate_fmu(logger=...) does: the native proxy formats
+            addLoggerProxy(byref(cb))
         f.instantiate(callbacks=cb)
     else:
         f.instantiate()
@@ -171,15 +172,18 @@ FMPY_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("mode", ["default-logger", "python-logger"])
+@pytest.mark.parametrize("mode", ["default-logger", "python-logger", "bare-python-logger"])
 def test_percent_through_fmpy_loggers(fmus, tmp_path, mode):
+    """fmpy's default logger and a Python logger behind fmpy's proxy print the value exactly; a bare
+    ctypes Python logger gets the format unformatted: every '%' doubled, never interpreted."""
     script = tmp_path / "run.py"
     script.write_text(FMPY_SCRIPT)
     r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, "%s%s%s%n"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "STATUS FMICallException" in r.stdout and "'%s%s%s%n'" in r.stdout
-    if mode == "python-logger":
+    assert "STATUS FMICallException" in r.stdout
+    assert ("'%%s%%s%%s%%n'" if mode == "bare-python-logger" else "'%s%s%s%n'") in r.stdout
+    if mode != "default-logger":
         assert "PYLOG 3" in r.stdout
 
 

@@ -105,7 +105,7 @@ def _input_elements(cls) -> list[tuple]:
     return [(n, p, j, i) for i, (n, p, j) in enumerate(flat)]
 
 
-def _input_bounds(cls) -> tuple[np.ndarray, np.ndarray]:
+def _input_bounds(cls) -> tuple[list, list]:
     """Lower and upper bound of every input element of ``cls`` (±inf where unbounded;
     a Boolean is [0, 1] and must be 0 or 1: an integer-valued float in that range)."""
     if cls not in _BOUNDS:
@@ -115,7 +115,7 @@ def _input_bounds(cls) -> tuple[np.ndarray, np.ndarray]:
                 a, b = (0.0, 1.0) if p.type == "Boolean" else p.bounds(j)
                 lo.append(-math.inf if a is None else float(a))
                 hi.append(math.inf if b is None else float(b))
-        _BOUNDS[cls] = np.array(lo), np.array(hi)
+        _BOUNDS[cls] = lo, hi
     return _BOUNDS[cls]
 
 
@@ -148,10 +148,14 @@ class Core:
             self.require(n, bool(np.all(np.asarray(self.p[n]) >= 0)), "must be >= 0")
 
     def check_inputs(self, u) -> None:
-        """Raise InputError naming the first input element that is not finite or
-        outside its port's [min, max] (a Boolean: 0 or 1)."""
+        """Raise InputError naming the first input element that is not finite or outside its
+        port's [min, max] (a Boolean: 0 or 1). ``u``: a list (or array) of the flat inputs; a
+        plain loop of comparisons (a NaN fails them), so it costs well under a microsecond."""
         lo, hi = _input_bounds(type(self))
-        if math.isfinite(float(np.sum(u))) and bool(np.all(u >= lo)) and bool(np.all(u <= hi)):
+        for x, a, b in zip(u, lo, hi):
+            if not a <= x <= b:
+                break
+        else:
             return
         for n, p, j, v in _input_elements(type(self)):
             x = float(u[v])

@@ -173,7 +173,9 @@ def signal_starts(ports, causality: str) -> list[float]:
 EULER = ("roll", "pitch", "yaw")
 AXES = ("x", "y", "z")
 POSE = ("x", "y", "z", "roll", "pitch", "yaw")
-# Valid range of a Z-Y-X attitude signal: pitch within ±90° (the Euler singularity); roll and yaw
+# An angle input carried unwrapped (an FK or estimator attitude): any angle within this many radians.
+ANGLE_LIMIT = 1000.0
+# Valid range of a Z-Y-X attitude parameter: pitch within ±90° (the Euler singularity); roll and yaw
 # within one turn either way (estimators and FK may carry them unwrapped).
 EULER_MIN = (-2.0 * math.pi, -math.pi / 2, -2.0 * math.pi)
 EULER_MAX = (2.0 * math.pi, math.pi / 2, 2.0 * math.pi)

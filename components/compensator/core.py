@@ -136,8 +136,8 @@ class Compensator(Core):
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """Advance one sample with volts and running held over [t, t + dt]."""
-        self.check_inputs(u)
         u = u.tolist() if isinstance(u, np.ndarray) else list(u)
+        self.check_inputs(u)
         raw = self._rate(u)
         filt = self._lowpass(raw, dt) if self.p["lowpass"] else raw
         if u[3] > 0.5 and not self.started:

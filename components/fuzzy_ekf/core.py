@@ -1,8 +1,9 @@
-"""FuzzyEKF model core: the thesis's intelligent EKF (SPEC §5, §6; thesis §3.3, §3.4).
+"""FuzzyEKF model core: the thesis's intelligent EKF (thesis §3.3, §3.4), or a bias-augmented filter.
 
+``filter = fuzzy_ekf`` (default):
 Per sample, with the inputs held over [t, t + dt] (so the held measurement is also the one at
 t + dt, the thesis's loop: read the gyro, predict, read the FK attitude, update):
-    z      = att_meas delayed by meas_delay samples (the Ethernet link, SPEC §6)
+    z      = att_meas delayed by meas_delay samples (the Ethernet link, §3.4)
     x⁻     = x + T·E(x)·u                      (ekf.predict_state)
     y      = wrap(z − x⁻) ∈ (−π, π]            (innovation)
     f      = fuzzy_weight(y/e_scale, y_prev/e_scale) per axis (fuzzy.py, table 3-1)
@@ -12,6 +13,8 @@ t + dt, the thesis's loop: read the gyro, predict, read the FK attitude, update)
 Before ``running`` first rises the filter waits (the gyro computer waits for the trigger, §3.4):
 x = x0, P = P0, α = β = 0, and the innovation z − x0 is reported; it starts at the rise and
 then ignores ``running``.
+``filter = bias_kf | adaptive_bias_kf`` (ours): bias_kf.py on the same z, the same waiting; its Q
+from the gyro's arw, bias_instability, bias_corr_time, rrw (and scale_error), its R from fk_error.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from collections import deque
 import numpy as np
 
 from ..common.core import Core
-from ..common.ports import EULER, EULER_MAX, EULER_MIN, Port
+from ..common.ports import ANGLE_LIMIT, EULER, EULER_MAX, EULER_MIN, Port
 from ..common.rotation import wrap_angle
 from . import ekf
 from .bias_kf import BiasKF
@@ -91,7 +94,7 @@ class FuzzyEKF(Core):
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
              labels=("x", "y", "z"), min=-50.0, max=50.0),
         Port("att_meas", "input", "Forward-kinematics attitude", unit="rad", start=(0.0,) * 3, display_unit="deg",
-             **A3),
+             min=-ANGLE_LIMIT, max=ANGLE_LIMIT, **A3),
         Port("running", "input", "Motion has started (Ethernet trigger)", type="Boolean", unit="", start=False),
         Port("att_est", "output", "Estimated attitude", unit="rad", start=(0.0,) * 3, display_unit="deg", **A3),
         Port("alpha", "output", "R weight alpha", start=(0.0,) * 3, **A3),
@@ -147,8 +150,8 @@ class FuzzyEKF(Core):
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
-        self.check_inputs(u)
         u = u.tolist() if isinstance(u, np.ndarray) else list(u)
+        self.check_inputs(u)
         self.z_buffer.append(u[3:6])
         z = self.z_buffer[0]
         if u[6] > 0.5:

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from ..common.core import Core, ParameterError
-from ..common.ports import AXES, EULER, Port
+from ..common.ports import ANGLE_LIMIT, AXES, EULER, Port
 from . import analog
 from .earth import earth_rate_body, earth_rate_level
 from .noise import N_DRAWS, RateNoise
@@ -88,7 +88,7 @@ PORTS = (
     Port("rate_true", "input", "true body rate (p q r)", unit="rad/s", shape=(3,), start=(0.0, 0.0, 0.0),
          display_unit="deg/s", labels=AXES, min=-50.0, max=50.0),
     Port("att_true", "input", "true attitude (Z-Y-X)", unit="rad", shape=(3,), start=(0.0, 0.0, 0.0),
-         display_unit="deg", labels=EULER),
+         display_unit="deg", labels=EULER, min=-ANGLE_LIMIT, max=ANGLE_LIMIT),
     Port("volts", "output", "gyro voltage after the A/D", unit="V", shape=(3,), start=(2.5, 2.5, 2.5), labels=AXES),
     Port("temperature", "output", "gyro temperature T", unit="K", start=298.15, display_unit="degC"),
 )
@@ -186,8 +186,7 @@ class Gyro(Core):
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
         """Advance from t to t + dt with u = [rate_true, att_true] held; return [volts, temperature] at t + dt."""
         ul = u.tolist() if isinstance(u, np.ndarray) else list(u)
-        if not math.isfinite(sum(ul)):
-            self.check_inputs(u)
+        self.check_inputs(ul)
         if dt != self.dt:
             if not dt > 0:
                 raise ValueError(f"step dt={dt!r}: must be > 0")

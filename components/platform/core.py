@@ -168,8 +168,7 @@ class Platform(Core):
 
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float).tolist()
-        if not math.isfinite(sum(u)):
-            self.check_inputs(u)
+        self.check_inputs(u)
         if dt != self.servo.dt:
             self._discretise(dt)
         q_cmd = kin.inverse_kinematics(self.nominal, u)

@@ -77,6 +77,31 @@ typedef struct {
     (fmi2String instanceName, fmi2Type fmuType, fmi2String guid, fmi2String resources,                              \
      const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean loggingOn)
 
+/* Log ``text`` through the host's logger as text: the logger takes a printf format, so every '%'
+ * is doubled and no argument is passed. A C host (or fmpy's native proxy) prints the text exactly;
+ * a bare Python logger that reads the format unformatted sees each '%' twice, never a crash. */
+#include <stdlib.h>
+#include <string.h>
+static inline void fmi2_log_text(const fmi2CallbackFunctions *cb, fmi2String name, fmi2Status status,
+                                 fmi2String category, const char *text)
+{
+    if (!cb || !cb->logger)
+        return;
+    size_t n = strlen(text), k = 0;
+    char stack[4096], *buf = 2 * n + 1 <= sizeof stack ? stack : malloc(2 * n + 1);
+    if (!buf)
+        return;
+    for (size_t i = 0; i < n; i++) {
+        buf[k++] = text[i];
+        if (text[i] == '%')
+            buf[k++] = '%';
+    }
+    buf[k] = '\0';
+    cb->logger(cb->componentEnvironment, name, status, category, buf);
+    if (buf != stack)
+        free(buf);
+}
+
 /* what the bridge hands the loader: its instantiate and free, and every instance function */
 #define BRIDGE_MEMBER(ret, name, params, args) ret(*name) params;
 typedef struct {

@@ -36,8 +36,9 @@
  *   never. doStep's discard (an input out of range) leaves the state
  *   unchanged, so the next good input continues the run.
  *   Logging: the slave's messages (its log_queue) and the bridge's own reach
- *   the host's logger after every call, always as ("%s", text): text is never
- *   a format string. Warnings and worse always; lower ones only with logging on.
+ *   the host's logger after every call as text, never as a format string
+ *   (fmi2_log_text: '%' doubled, no arguments). Warnings and worse always;
+ *   lower ones only with logging on.
  *   FMU state: the slave's pickled state plus the bridge's state machine state.
  */
 #define PY_SSIZE_T_CLEAN
@@ -87,8 +88,8 @@ typedef struct { /* an FMU state: the slave's pickled state and ours */
 /* -- logging ---------------------------------------------------------------------- */
 static void emit(Instance *x, fmi2Status status, const char *category, const char *text)
 {
-    if (x->host.logger && (status >= fmi2Warning || x->logging_on))
-        x->host.logger(x->host.componentEnvironment, x->name, status, category, "%s", text);
+    if (status >= fmi2Warning || x->logging_on)
+        fmi2_log_text(&x->host, x->name, status, category, text);
 }
 
 static const char *category_of(fmi2Status s)
@@ -366,9 +367,7 @@ static fmi2Component instantiate FMI2_INSTANTIATE_PARAMS
         return NULL;
     Instance *x = calloc(1, sizeof *x);
     if (!x || !(x->name = strdup(instanceName ? instanceName : "?"))) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError", "%s",
-                              "out of memory");
+        fmi2_log_text(functions, instanceName, fmi2Error, "logStatusError", "out of memory");
         free(x);
         return NULL;
     }

@@ -117,9 +117,7 @@ EXPORT fmi2Component fmi2Instantiate FMI2_INSTANTIATE_PARAMS
 {
     pthread_once(&once, load);
     if (!bridge) {
-        if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError", "%s",
-                              load_error);
+        fmi2_log_text(functions, instanceName, fmi2Error, "logStatusError", load_error);
         return NULL;
     }
     return bridge->fmi2Instantiate(instanceName, fmuType, guid, resources, functions, visible, loggingOn);
