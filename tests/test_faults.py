@@ -1,0 +1,47 @@
+"""Fault injection generated from the port declarations (gyroalign/faults.py): every parameter and
+input of every FMU with NaN, ±Inf, 1e308 and values just outside its range, and the FMI state
+machine. Zero silently accepted values, zero NaN outputs, zero unnamed messages, every rejected
+input recovered bit for bit."""
+from __future__ import annotations
+
+import pytest
+
+import build_fmus
+from gyroalign import faults, system
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build")
+    build_fmus.build_all(out, readme=False)
+    return faults.run(out / "fmus")
+
+
+def test_cases_are_generated_from_every_port():
+    for name in system.COMPONENTS:
+        cls = system.core_class(name)
+        cases = faults.cases(name)
+        params = {n for p in cls.PORTS if p.causality == "parameter" for n in p.scalar_names()}
+        inputs = set(cls.input_names())
+        assert {c.variable for c in cases if c.kind == "parameter"} == params
+        assert {c.variable for c in cases if c.kind == "input"} == inputs
+        assert len([c for c in cases if c.kind == "state"]) == len(faults.STATE_CASES)
+
+
+def test_every_case_passes(rows):
+    assert {r.component for r in rows} == set(system.COMPONENTS)
+    assert [r for r in rows if r.kind == "worker"] == []
+    bad = [(r.component, r.variable, r.value, r.status, r.message[:120]) for r in rows if not r.passed]
+    assert bad == []
+
+
+def test_bad_values_are_never_silently_accepted(rows):
+    assert [r for r in rows if r.expect in ("error", "discard") and r.status == "OK"] == []
+    assert all(r.finite for r in rows)
+    assert all(r.recovered for r in rows if r.kind == "input")
+
+
+def test_report_lists_every_component(rows):
+    text = faults.report(rows)
+    assert all(system.COMPONENTS[n] in text for n in system.COMPONENTS)
+    assert "## Cases that did not pass: 0" in text
