@@ -171,7 +171,7 @@ def test_reset_returns_to_instantiated_state(toy):
 
 
 # -- bad input ----------------------------------------------------------------------------
-NO_SHIM = "built without the linux64 FMI shim (no C compiler, or not Linux): fmi2ExitInitializationMode " \
+NO_SHIM = "built without the linux64 FMI bridge (no C compiler, or not Linux): fmi2ExitInitializationMode " \
           "cannot return fmi2Error (test_build_without_compiler_keeps_the_stock_binary covers that case)"
 
 
@@ -189,9 +189,9 @@ def test_invalid_parameter_returns_error(toy, name, value, text):
         assert e.value.function == "fmi2ExitInitializationMode" and e.value.status == 3  # fmi2Error
         assert len(log.find(3, text)) == 1, log.records  # logged once, with status fmi2Error
         assert r.fmu.getInteger([r.vars[fmu_build.INIT_ERROR].valueReference]) == [1]
-        with pytest.raises(FMICallException) as e:  # a host that steps anyway: discarded, same message
+        with pytest.raises(FMICallException) as e:  # a host that steps anyway: refused (error state)
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
-        assert e.value.status == 2 and len(log.find(2, text)) == 1
+        assert e.value.status == 3 and log.find(3, "fmi2DoStep is not allowed in state 'error'"), log.records
     finally:
         r.free()  # the host can always free the instance
     u = _inputs(30)  # the process is fine: a fresh instance runs
@@ -199,7 +199,7 @@ def test_invalid_parameter_returns_error(toy, name, value, text):
 
 
 def test_errors_reach_the_logger_with_debug_logging_off(toy):
-    """FMI's loggingOn is about debug messages: with it off (fmpy's default) the shim still forwards
+    """FMI's loggingOn is about debug messages: with it off (fmpy's default) the bridge still forwards
     warnings, discards and errors (pythonfmu alone drops every message then)."""
     fmu, _ = toy
     if not fmu_build.has_bridge(fmu):
@@ -269,30 +269,30 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
         r.free()
 
 
-def test_shim_exports_every_fmi2_function_of_the_stock_binary(toy, tmp_path):
+def test_binary_exports_every_fmi2_function(toy, tmp_path):
     fmu, _ = toy
     if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
-    shim, stock = (ctypes.CDLL(str(tmp_path / "binaries" / "linux64" / f)) for f in ("Toy.so", "Toy_pythonfmu.so"))
+    binary = ctypes.CDLL(str(tmp_path / "binaries" / "linux64" / "Toy.so"))
     for f in FMI2_CS_FUNCTIONS:
-        assert hasattr(stock, f) and hasattr(shim, f), f
-    shim.fmi2GetVersion.restype = shim.fmi2GetTypesPlatform.restype = ctypes.c_char_p
-    assert (shim.fmi2GetVersion(), shim.fmi2GetTypesPlatform()) == (b"2.0", b"default")
+        assert hasattr(binary, f), f
+    binary.fmi2GetVersion.restype = binary.fmi2GetTypesPlatform.restype = ctypes.c_char_p
+    assert (binary.fmi2GetVersion(), binary.fmi2GetTypesPlatform()) == (b"2.0", b"default")
 
 
-def test_shim_without_the_stock_binary_fails_instantiate_with_a_message(toy, tmp_path):
+def test_loader_without_the_bridge_fails_instantiate_with_a_message(toy, tmp_path):
     fmu, _ = toy
     if not fmu_build.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
-    (tmp_path / "binaries" / "linux64" / "Toy_pythonfmu.so").unlink()
+    (tmp_path / "binaries" / "linux64" / "Toy_bridge.so").unlink()
     log = Log()
     with pytest.raises(Exception, match="instantiate"):
         FmuRunner(fmu, logger=log, unzip_dir=tmp_path)
-    assert log.find(3, "fmi2 shim: cannot load") and log.find(3, "Toy_pythonfmu.so"), log.records
+    assert log.find(3, "cannot load the FMU's bridge") and log.find(3, "rebuild the FMU"), log.records
 
 
 def test_nan_input_discards_with_message(toy):
@@ -316,20 +316,23 @@ def test_nan_input_discards_with_message(toy):
         r.free()
 
 
-def test_wrong_access_is_logged_not_fatal(toy):
+def test_wrong_access_is_an_error_naming_the_variable(toy):
+    """FMI 2.0 §4.2.4: a fixed parameter after initialisation, an output, a local, a wrong type:
+    fmi2Error with a message naming it; the value is unchanged and the instance goes on."""
     fmu, _ = toy
     log = Log()
     r = FmuRunner(fmu, logger=log)
     try:
         _init(r)
-        r.fmu.setReal([r.vars["gain"].valueReference], [9.0])  # fixed parameter after init
-        assert log.find(3, "parameter gain is fixed")
-        r.fmu.setReal([r.vars["y[1]"].valueReference], [9.0])
-        assert log.find(3, "output y[1] cannot be set")
-        r.fmu.setInteger([r.vars[fmu_build.INIT_ERROR].valueReference], [1])
-        assert log.find(3, "local _init_error cannot be set")
-        r.fmu.getReal([r.vars["seed"].valueReference])
-        assert log.find(3, "are not Real variables")
+        cases = [(r.fmu.setReal, "gain", 9.0, "parameter gain is fixed"),
+                 (r.fmu.setReal, "y[1]", 9.0, "output y[1] cannot be set"),
+                 (r.fmu.setInteger, fmu_build.INIT_ERROR, 1, "local _init_error cannot be set"),
+                 (r.fmu.getReal, "seed", None, "is not a Real variable")]
+        for f, name, value, text in cases:
+            with pytest.raises(FMICallException) as e:
+                f([r.vars[name].valueReference], *([[value]] if value is not None else []))
+            assert e.value.status == 3 and log.find(3, text), (name, log.records)
+        assert r.fmu.getReal([r.vars["gain"].valueReference]) != [9.0]
         r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)  # still alive
     finally:
         r.free()

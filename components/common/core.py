@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import sys
 
 import numpy as np
 
@@ -97,6 +98,7 @@ def _coerce(p, v):
 
 
 _BOUNDS: dict = {}
+_BIG = sys.float_info.max
 
 
 def _input_elements(cls) -> list[tuple]:
@@ -106,15 +108,15 @@ def _input_elements(cls) -> list[tuple]:
 
 
 def _input_bounds(cls) -> tuple[list, list]:
-    """Lower and upper bound of every input element of ``cls`` (±inf where unbounded;
+    """Lower and upper bound of every input element of ``cls`` (±float max where unbounded;
     a Boolean is [0, 1] and must be 0 or 1: an integer-valued float in that range)."""
     if cls not in _BOUNDS:
         lo, hi = [], []
         for p in _ports.of(cls.PORTS, "input"):
             for j in range(p.size):
                 a, b = (0.0, 1.0) if p.type == "Boolean" else p.bounds(j)
-                lo.append(-math.inf if a is None else float(a))
-                hi.append(math.inf if b is None else float(b))
+                lo.append(-_BIG if a is None else float(a))  # finite: an infinite input fails too
+                hi.append(_BIG if b is None else float(b))
         _BOUNDS[cls] = lo, hi
     return _BOUNDS[cls]
 
