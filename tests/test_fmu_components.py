@@ -133,10 +133,10 @@ def test_reset(fmus, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_invalid_parameter_returns_error(fmus, name):
-    """fmi2ExitInitializationMode -> fmi2Error (the linux64 shim), the log names the
-    parameter and value, steps discard, the instance frees and a fresh one runs."""
+    """fmi2ExitInitializationMode -> fmi2Error (the linux64 bridge), the log names the
+    parameter and value, a step is refused (error state), the instance frees and a fresh one runs."""
     if not fmu_build.has_bridge(fmus[name]):
-        pytest.skip("built without the linux64 FMI shim (no C compiler): fmi2ExitInitializationMode returns fmi2OK")
+        pytest.skip("built without the linux64 FMI bridge (no C compiler): fmi2ExitInitializationMode returns fmi2OK")
     cls = system.core_class(name)
     p = next(p for p in cls.PORTS if p.causality == "parameter" and p.type == "Real")
     scalar = p.scalar_names()[0]
@@ -146,11 +146,11 @@ def test_invalid_parameter_returns_error(fmus, name):
         with pytest.raises(FMICallException) as e:
             _init(r, {scalar: float("nan")})
         assert e.value.function == "fmi2ExitInitializationMode" and e.value.status == 3  # fmi2Error
-        msgs = log.find(3, f"parameter {p.name}=")
+        msgs = log.find(3, f"parameter {scalar}=")
         assert len(msgs) == 1 and "nan" in msgs[0] and "must be finite" in msgs[0], log.records
         with pytest.raises(FMICallException) as e:
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
-        assert e.value.status == 2 and log.find(2, f"parameter {p.name}=")
+        assert e.value.status == 3 and log.find(3, "not allowed in state 'error'")
     finally:
         r.free()
     cls, ref, params, _ = _case(name, rows=21)
