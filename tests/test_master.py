@@ -62,12 +62,14 @@ def _libcosim(ssp, stop_time, fields):
 
 
 def test_jacobi_equals_osp_libcosim_on_every_recorded_signal(ssp_dir):
-    """libcosim (in-process: the pythonfmu FMUs reuse this interpreter, no LD_PRELOAD needed) runs
-    the same .ssp with its .ssv bindings. With libcosim's integer-nanosecond clock (time_grid='ns')
-    the two agree exactly; the uniform grid differs by ≤ a few 1e-12 (h_k ≠ 0.01 in the last bit
-    makes the platform re-discretise its servos)."""
+    """libcosim (in-process: the FMUs reuse this interpreter) runs the same .ssp with its .ssv
+    bindings on its integer-nanosecond clock; our Jacobi master on the uniform clock agrees exactly:
+    each FMU counts its own samples (h within a few ulps of 0.01 is one sample), so every host's
+    clock gives the same bits."""
     ssp = ssp_dir / "pitch_sin.ssp"
-    ours = master.simulate(ssp, stop_time=T_AGREE, master="jacobi", progress=False, time_grid="ns")
+    ours = master.simulate(ssp, stop_time=T_AGREE, master="jacobi", progress=False)
+    ns = master.simulate(ssp, stop_time=T_AGREE, master="jacobi", progress=False, time_grid="ns")
+    assert [f for f in ours.dtype.names if f != "time" and not np.array_equal(ours[f], ns[f])] == []
     theirs = _libcosim(ssp, T_AGREE, set(ours.dtype.names))
     booleans = {f for f in ours.dtype.names if f.endswith(("running", "converged", "saturated", "singular"))}
     # every Real/Integer connector (libcosimpy has no Boolean time-series reader)
