@@ -12,15 +12,18 @@ Procedure:
 - Oracle: the fixed-Q/R bias filter (bias_kf, no shaping state) searched the same way per scenario
   against the truth, on the first ORACLE_SEEDS evaluation pairs through the chain (a bound, so it
   may see the evaluation truth), then co-simulated on every evaluation pair like the others.
-- Evaluation: per scenario and EVAL_SEEDS pair, six co-simulations (``RUNS``): the static-
-  compensation chain with bias_kf, adaptive_bias_kf and the oracle, and the thesis's dynamically
-  compensated chain with the fuzzy EKF and its fixed/ratio weightings. FK, the gyro-only stages and
-  the peers come from the recorded signals of those runs. Score: gyroalign/scoring.py from the rise
+- Evaluation: per scenario and EVAL_SEEDS pair, two co-simulations (``COSIM``): the static-
+  compensation chain with bias_kf and the thesis's dynamically compensated chain with its fuzzy EKF.
+  The other estimator settings (``RESTEP``: adaptive_bias_kf, the oracle, the fixed and ratio
+  weightings) re-step the estimator's core, which equals its FMU bit for bit (``gyroalign validate``),
+  on the co-simulated signals of the same run (chain.rerun); FK, the gyro-only stages and the peers
+  are computed on those signals too. Score: gyroalign/scoring.py from the rise
   of ``running`` + SKIP s; per axis the mean RMS and max over seeds with a 95 % t interval.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import pickle
@@ -41,9 +44,9 @@ RESULTS = ROOT / "results"
 WORK = ROOT / "build" / "study"
 STOP, SKIP, DT = 60.0, 5.0, system.DT
 DEG = math.pi / 180.0
-TUNE_SEEDS = ((11, 10), (12, 11))  # (gyro, platform): tuning only
+TUNE_SEEDS = ((11, 10),)  # (gyro, platform): tuning only
 EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
-ORACLE_SEEDS = 3  # the oracle's search uses the first three evaluation pairs
+ORACLE_SEEDS = 1  # the oracle's search uses the first evaluation pair
 BIAS_TIME = 30.0  # s after the rise: the bias check
 
 # scenario -> MotionProfile parameters; "multisine" takes its phases from the gyro seed
@@ -62,15 +65,12 @@ PRIMARY = {"roll_sin": 1, "yaw_sin": 3}  # dynamic compensation's primary axis (
 
 STATIC = {"static_mode": "online"}
 THESIS = {"filter": "fuzzy_ekf", "mode": "thesis", "weighting": "thesis"}
-# run -> (static compensation only?, FuzzyEKF parameters; None = the scenario's oracle)
-RUNS = {
-    "bias_kf": (True, experiments.BEST_KF),
-    "adaptive_bias_kf": (True, experiments.ADAPTIVE_KF),
-    "oracle": (True, None),
-    "fuzzy_ekf": (False, THESIS),
-    "ekf_fixed": (False, {**THESIS, "weighting": "fixed"}),
-    "ekf_ratio": (False, {**THESIS, "weighting": "ratio"}),
-}
+# co-simulated run -> (static compensation only?, FuzzyEKF parameters)
+COSIM = {"bias_kf": (True, experiments.BEST_KF), "fuzzy_ekf": (False, THESIS)}
+# re-stepped estimator -> (the co-simulated run whose signals it takes, parameters; None = the oracle's)
+RESTEP = {"adaptive_bias_kf": ("bias_kf", experiments.ADAPTIVE_KF), "oracle": ("bias_kf", None),
+          "ekf_fixed": ("fuzzy_ekf", {**THESIS, "weighting": "fixed"}),
+          "ekf_ratio": ("fuzzy_ekf", {**THESIS, "weighting": "ratio"})}
 LABELS = {
     "bias_kf": "bias KF (ours, frozen)", "adaptive_bias_kf": "adaptive bias KF (ours, frozen)",
     "oracle": "oracle: bias KF tuned per scenario on truth",
@@ -85,12 +85,13 @@ FIELDS = ["platform.att_true", "platform.att_fk", "platform.rate_true", "compens
           "compensator.att_gyro", "fuzzy_ekf.att_est", "fuzzy_ekf.bias_est"]
 
 
-def parameters(scenario: str, seeds, run: str, ekf: dict) -> dict:
+def parameters(scenario: str, seeds, run: str) -> dict:
     """{component: {parameter: value}} of one run."""
     motion = dict(SCENARIOS[scenario])
     if motion["scenario"] == "multisine":
         motion["seed"] = seeds[0]
-    if RUNS[run][0]:
+    static, ekf = COSIM[run]
+    if static:
         comp = STATIC
     else:  # the thesis's chain: dynamic compensation over one motion period on the motion's axis
         period = motion.get("period", 3.0)
@@ -101,8 +102,15 @@ def parameters(scenario: str, seeds, run: str, ekf: dict) -> dict:
 
 
 def flat(params: dict) -> dict:
-    """{component: {parameter: value}} -> {"component.scalar": value} for master.simulate."""
-    return {f"{c}.{n}": v for c, values in params.items() for _, n, v in ssp_build.scalar_parameters(c, values)}
+    """{component: {parameter: value}} -> {"component.scalar": value} for master.simulate: every
+    parameter of every component, the cores' defaults where ``params`` has none (so the .ssp's own
+    parameter set changes nothing: the co-simulation runs what the chain runs)."""
+    out = {}
+    for c in system.COMPONENTS:
+        values = {p.name: p.start for p in system.core_class(c).PORTS if p.causality == "parameter"}
+        values.update(params.get(c, {}))
+        out.update({f"{c}.{n}": v for _, n, v in ssp_build.scalar_parameters(c, values)})
+    return out
 
 
 def vec(r, name: str) -> np.ndarray:
@@ -127,17 +135,22 @@ def bias_check(r) -> tuple[np.ndarray, np.ndarray]:
     return vec(r, "fuzzy_ekf.bias_est")[np.searchsorted(t, tb)], true
 
 
-def scores(r, run: str, peer_tuning: dict) -> dict:
-    """estimator -> (RMS, max) of one record of ``run``; the static bias_kf run also scores FK, the
-    static gyro and the peers on its signals, the fuzzy_ekf run the dynamically compensated gyro."""
+def scores(r, run: str, oracle_ekf: dict | None) -> dict:
+    """estimator -> (RMS, max) of one record of the co-simulated ``run`` and the estimators re-stepped
+    on it; the bias_kf run also scores FK, the static gyro and the peers on its signals, the
+    fuzzy_ekf run the dynamically compensated gyro."""
     out = {run: score_of(r, vec(r, "fuzzy_ekf.att_est"))}
+    for est, (src, ekf) in RESTEP.items():
+        if src == run:
+            q = chain.rerun(r, {"fuzzy_ekf": oracle_ekf if ekf is None else ekf}, ("fuzzy_ekf",))
+            out[est] = score_of(q, vec(q, "fuzzy_ekf.att_est"))
     if run == "bias_kf":
         out["fk"] = score_of(r, vec(r, "platform.att_fk"))
         out["gyro_static"] = score_of(r, vec(r, "compensator.att_gyro"))
         u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
         for name in PEERS:
-            out[name] = score_of(r, peers.PEERS[name](u, z, DT, k0, **peer_tuning[name]))
-    if run == "fuzzy_ekf":
+            out[name] = score_of(r, peers.PEERS[name](u, z, DT, k0, **peers.TUNED[name]))
+    else:
         out["gyro_dyn"] = score_of(r, vec(r, "compensator.att_gyro"))
     return out
 
@@ -145,7 +158,7 @@ def scores(r, run: str, peer_tuning: dict) -> dict:
 # -- tuning and the oracle (chain) ---------------------------------------------------------------------
 def chain_base(scenario: str, seeds) -> np.ndarray:
     """The static-compensation chain record of one scenario and seed pair (the bias filters re-step on it)."""
-    return chain.run_chain(parameters(scenario, seeds, "bias_kf", experiments.BEST_KF), STOP)
+    return chain.run_chain(parameters(scenario, seeds, "bias_kf"), STOP)
 
 
 def rerun_rms(base: np.ndarray, ekf: dict) -> np.ndarray:
@@ -154,18 +167,17 @@ def rerun_rms(base: np.ndarray, ekf: dict) -> np.ndarray:
     return score_of(r, vec(r, "fuzzy_ekf.att_est"))[0]
 
 
-def chain_scores(scenario: str, seeds, runs=tuple(RUNS), stop_time: float = STOP, oracle_ekf=None) -> dict:
-    """estimator -> (RMS, max) of ``runs`` on one scenario and seed pair through the chain (the
-    co-simulation's cores, bit for bit; the reduced study of the tests)."""
+def chain_scores(scenario: str, seeds, stop_time: float = STOP, oracle_ekf: dict | None = None) -> dict:
+    """Every estimator's (RMS, max) on one scenario and seed pair through the chain (the
+    co-simulation's cores, bit for bit): the reduced study of the tests."""
     out = {}
-    for run in runs:
-        ekf = RUNS[run][1] if RUNS[run][1] is not None else oracle_ekf
-        r = chain.run_chain(parameters(scenario, seeds, run, ekf), stop_time)
-        out.update(scores(r, run, peers.TUNED))
+    for run in COSIM:
+        out.update(scores(chain.run_chain(parameters(scenario, seeds, run), stop_time), run,
+                          oracle_ekf or experiments.BEST_KF))
     return out
 
 
-def coordinate_search(cost, start: dict, grids: dict, passes: int = 2) -> dict:
+def coordinate_search(cost, start: dict, grids: dict, passes: int = 1) -> dict:
     """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes,
     each axis keeps its value of least cost(params) (an (3,) array); ``passes`` rounds."""
     best = {k: np.array(v, dtype=float) for k, v in start.items()}
@@ -176,19 +188,20 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 2) -> dict:
     return {k: v.tolist() for k, v in best.items()}
 
 
-ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.25, 0.4)],
-                "bias_instability": [x * DEG / 3600 for x in (10, 50, 200, 1000, 5000)],
-                "arw": [x * DEG for x in (0.015, 0.05, 0.15)]}  # fixed Q/R: no rate-dependent term
-KF_GRIDS = {**ORACLE_GRIDS, "scale_error": [0.0, 0.01, 0.03, 0.1]}
-ADAPT_GRIDS = {"fk_error": KF_GRIDS["fk_error"], "bias_instability": KF_GRIDS["bias_instability"],
-               "adapt_time": [0.5, 2.0, 10.0, 30.0]}
+ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
+                "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
+                "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
+# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK error and the scale-factor
+# uncertainty (neither on a data sheet) are tuned
+KF_GRIDS = {"fk_error": [x * DEG for x in (0.04, 0.07, 0.1, 0.15, 0.25)], "scale_error": [0.0, 0.03, 0.1]}
+ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.005, 0.01, 0.02, 0.04)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
-    "complementary": {"tau": [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0]},
-    "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
-                    "q_b": [(x * DEG / 3600) ** 2 * 2 * DT / 20 for x in (10, 50, 200, 1000, 5000)]},
+    "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
+    "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.04, 0.07, 0.1, 0.15, 0.25)],
+                    "q_b": [(x * DEG / 3600) ** 2 * 2 * DT / 20 for x in (10, 50, 300)]},
 }
-SCALAR_PEER_GRIDS = {"mahony": {"k_P": [0.1, 0.3, 1.0, 3.0, 10.0], "k_I": [0.01, 0.1, 1.0]},
-                     "madgwick": {"gain": [0.003, 0.01, 0.03, 0.1, 0.3]}}
+SCALAR_PEER_GRIDS = {"mahony": {"k_P": [0.3, 1.0, 3.0], "k_I": [0.03, 0.3]},
+                     "madgwick": {"gain": [0.003, 0.01, 0.03, 0.1]}}
 
 
 _BASES: list = []  # the tuning's chain records, inherited by the forked workers
@@ -209,7 +222,8 @@ def _peer_task(args) -> np.ndarray:
 def oracle(scenario: str) -> dict:
     """The oracle's FuzzyEKF parameters for ``scenario`` (search on ORACLE_SEEDS evaluation pairs)."""
     bases = [chain_base(scenario, s) for s in EVAL_SEEDS[:ORACLE_SEEDS]]
-    start = {k: experiments.BEST_KF[k] for k in ORACLE_GRIDS}
+    start = {k: list(system.port("fuzzy_ekf", k).start) for k in ORACLE_GRIDS}
+    start["fk_error"] = experiments.BEST_KF["fk_error"]
     found = coordinate_search(lambda v: sum(rerun_rms(b, {"filter": "bias_kf", **v}) for b in bases),
                               start, ORACLE_GRIDS)
     return {"filter": "bias_kf", **found}
@@ -237,7 +251,7 @@ def tune(workers: int = 2) -> dict:
         out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
             kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS)}}
         print(f"bias_kf: {out['bias_kf']!r}", flush=True)
-        fixed = {"filter": "adaptive_bias_kf", **{k: out["bias_kf"][k] for k in ("arw", "scale_error")}}
+        fixed = {"filter": "adaptive_bias_kf", "scale_error": out["bias_kf"]["scale_error"]}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
             kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS)}
         print(f"adaptive_bias_kf: {out['adaptive_bias_kf']!r}", flush=True)
@@ -259,44 +273,69 @@ _SYSTEM = None
 
 
 def _cosim(task):
-    """One evaluation run through the FMUs; returns (key, scores, bias check, series or None)."""
+    """One evaluation run through the FMUs; returns (key, scores, bias check or None, series or None)."""
     global _SYSTEM
     from . import master
 
-    scenario, seeds, run, ekf, ssp = task
+    scenario, seeds, run, oracle_ekf, ssp = task
     if _SYSTEM is None:
         _SYSTEM = master.System(ssp)
-    rec = ["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
-    r = _SYSTEM.simulate(STOP, record=rec, parameters=flat(parameters(scenario, seeds, run, ekf)), progress=False)
+    rec = (["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
+           + [f"fuzzy_ekf.{n}" for n in system.core_class("fuzzy_ekf").output_names()])
+    r = _SYSTEM.simulate(STOP, record=sorted(set(rec)), parameters=flat(parameters(scenario, seeds, run)),
+                         progress=False)
     series = None
-    if seeds == EVAL_SEEDS[0] and scenario == "profile":
-        series = {f: vec(r, f) for f in FIELDS[:2] + ["fuzzy_ekf.att_est"]} | {"time": r["time"]}
-    bias = bias_check(r) if run in ("bias_kf", "adaptive_bias_kf") else None
-    return (scenario, seeds, run), scores(r, run, peers.TUNED), bias, series
+    if run == "bias_kf" and tuple(seeds) == EVAL_SEEDS[0] and scenario == "profile":
+        series = {f: vec(r, f) for f in ("platform.att_true", "platform.att_fk", "fuzzy_ekf.att_est")}
+        series["time"] = r["time"]
+    bias = bias_check(r) if run == "bias_kf" else None
+    return (scenario, tuple(seeds), run), scores(r, run, oracle_ekf), bias, series
 
 
 def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print) -> dict:
-    """Build the system, find the oracles, co-simulate every run; returns the raw results."""
+    """Build the system, find the oracles, co-simulate every run, seed pair by seed pair; each result
+    is kept in WORK/cache (a rerun resumes; ``collect`` reads what is there). Returns ``collect``."""
     t0 = time.perf_counter()
-    ssp_dir = ssp_build.build_system(WORK / "system")
-    ssp = ssp_dir / f"{experiments.DEFAULT}.ssp"
-    log(f"system built in {time.perf_counter() - t0:.0f} s; oracle search ({ORACLE_SEEDS} seed pairs, chain)")
+    cache = WORK / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    ssp = ssp_build.build_system(WORK / "system") / f"{experiments.DEFAULT}.ssp"
+    log(f"system built in {time.perf_counter() - t0:.0f} s")
     with ProcessPoolExecutor(workers) as pool:
-        oracles = dict(zip(scenarios, pool.map(oracle, scenarios)))
-        log(f"oracles found at {time.perf_counter() - t0:.0f} s")
-        tasks = [(s, seed, run, oracles[s] if ekf is None else ekf, ssp)
-                 for s in scenarios for seed in seeds for run, (_, ekf) in RUNS.items()]
-        raw = {"oracles": oracles, "scores": {}, "bias": {}, "series": None}
-        for n, (key, sc, bias, series) in enumerate(pool.map(_cosim, tasks, chunksize=4), 1):
-            raw["scores"][key] = sc
-            if bias is not None:
-                raw["bias"][key] = bias
-            if series is not None:
-                raw["series"] = series
-            if n % 50 == 0 or n == len(tasks):
+        todo = [s for s in scenarios if not (cache / f"oracle_{s}.pickle").exists()]
+        for s, o in zip(todo, pool.map(oracle, todo)):
+            (cache / f"oracle_{s}.pickle").write_bytes(pickle.dumps(o))
+        oracles = {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios}
+        log(f"oracles ({ORACLE_SEEDS} seed pair, chain) at {time.perf_counter() - t0:.0f} s")
+        tasks = [(s, seed, run, oracles[s], ssp) for seed in seeds for s in scenarios for run in COSIM
+                 if not _cached(cache, s, seed, run).exists()]
+        for n, result in enumerate(pool.map(_cosim, tasks), 1):
+            (s, seed, run), *_ = result
+            _cached(cache, s, seed, run).write_bytes(pickle.dumps(result))
+            if n % 10 == 0 or n == len(tasks):
                 log(f"{n}/{len(tasks)} co-simulations, {time.perf_counter() - t0:.0f} s")
-    raw["wall"] = time.perf_counter() - t0
-    raw["seeds"], raw["scenarios"] = list(seeds), list(scenarios)
+    return collect(seeds, scenarios)
+
+
+def _cached(cache: Path, scenario: str, seeds, run: str) -> Path:
+    return cache / f"{scenario}_{seeds[0]}_{seeds[1]}_{run}.pickle"
+
+
+def collect(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS)) -> dict:
+    """The cached results of the seed pairs complete for every scenario and run."""
+    cache = WORK / "cache"
+    done = [sd for sd in seeds if all(_cached(cache, s, sd, r).exists() for s in scenarios for r in COSIM)]
+    raw = {"oracles": {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios},
+           "scores": {}, "bias": {}, "series": None, "seeds": [tuple(x) for x in done],
+           "scenarios": list(scenarios)}
+    for sd in done:
+        for s in scenarios:
+            for run in COSIM:
+                key, sc, bias, series = pickle.loads(_cached(cache, s, sd, run).read_bytes())
+                raw["scores"][key] = sc
+                if bias is not None:
+                    raw["bias"][key] = bias
+                if series is not None:
+                    raw["series"] = series
     return raw
 
 
@@ -314,7 +353,7 @@ def summary(raw: dict) -> dict:
     for scenario in raw["scenarios"]:
         per = {}
         for seeds in raw["seeds"]:
-            for run in RUNS:
+            for run in COSIM:
                 for est, (rms, mx) in raw["scores"][(scenario, tuple(seeds), run)].items():
                     per.setdefault(est, []).append((rms, mx))
         for est, values in per.items():
@@ -456,20 +495,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the frozen tunings from the tuning seed pairs")
     ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
+    ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true", help="write the report from the cached runs")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     if args.tune:
-        for name, values in tune().items():
-            print(f"{name}: {values!r}")
+        tuned = tune(args.workers)
+        WORK.mkdir(parents=True, exist_ok=True)
+        atomic_write(WORK / "tuned.json", json.dumps(tuned, indent=1))
         return 0
-    raw = evaluate(EVAL_SEEDS[:args.seeds], workers=args.workers, log=lambda m: print(m, file=sys.stderr))
-    WORK.mkdir(parents=True, exist_ok=True)
-    (WORK / "raw.pickle").write_bytes(pickle.dumps(raw))
+    t0 = time.perf_counter()
+    seeds, scenarios = EVAL_SEEDS[:args.seeds], tuple(args.scenarios)
+    if args.report_only:
+        raw = collect(seeds, scenarios)
+    else:
+        raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True))
+    raw["wall"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out / "estimators.md", report(raw))
     atomic_write(args.out / "estimators.png", figure(raw))
-    print(f"wrote {args.out / 'estimators.md'} and estimators.png ({raw['wall'] / 60:.1f} min)")
+    print(f"wrote {args.out / 'estimators.md'} and estimators.png: {len(raw['seeds'])} seed pairs")
     return 0
 
 

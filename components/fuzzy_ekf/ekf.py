@@ -1,4 +1,4 @@
-"""EKF math of the attitude filter (SPEC §5, thesis §3.3.1, eq. 3.1, 3.12-3.30).
+"""EKF math of the attitude filter (thesis §3.3.1, eq. 3.1, 3.12-3.30).
 
 State x = [φ θ ψ]ᵀ, input u = [p q r]ᵀ (compensated gyro rates), measurement z = x + v (H = I).
     predict  x⁻ = x + T·E(φ,θ)·u                           (eq. 3.12-3.15, 3.23)

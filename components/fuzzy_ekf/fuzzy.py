@@ -1,4 +1,4 @@
-"""The fuzzy weight controller of the intelligent EKF (SPEC §5, thesis §3.3.2, table 3-1, eq. 3.36).
+"""The fuzzy weight controller of the intelligent EKF (thesis §3.3.2, table 3-1, eq. 3.36).
 
 Inputs e(k) and e(k−1), each normalised to the universe [−1, 1] (beyond it they saturate), with
 three triangular sets forming a partition of unity:

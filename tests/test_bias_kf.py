@@ -1,0 +1,74 @@
+"""The bias-augmented filters of the estimator FMU (components/fuzzy_ekf/bias_kf.py)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gyroalign_components.common.rotation import euler_rate_matrix
+from gyroalign_components.fuzzy_ekf.core import FuzzyEKF
+
+OUT = {n: i for i, n in enumerate(FuzzyEKF.output_names())}
+EST, BIAS = slice(OUT["att_est[1]"], OUT["att_est[1]"] + 3), slice(OUT["bias_est[1]"], OUT["bias_est[1]"] + 3)
+DEG = math.pi / 180.0
+
+
+def motion(n: int, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Body rates of a three-axis sine motion and the attitude the filter's own Euler step integrates
+    them to (a ← a + T·E(a)ω), so that a noise-free measurement is exact for the model."""
+    t = np.arange(n) * T
+    w = np.column_stack([0.2 * np.sin(1.3 * t), 0.15 * np.sin(0.7 * t + 1.0), 0.1 * np.cos(0.4 * t)])
+    att = np.zeros((n, 3))
+    a = np.zeros(3)
+    for k in range(n):
+        a = a + T * euler_rate_matrix(a[0], a[1]) @ w[k]
+        att[k] = a
+    return w, att
+
+
+@pytest.mark.parametrize("filt", ["bias_kf", "adaptive_bias_kf"])
+def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
+    T, n = 0.01, 12000
+    b = np.array([0.01, -0.02, 0.005])  # rad/s
+    w, att = motion(n, T)
+    f = FuzzyEKF(filter=filt, fk_error=[0.01 * DEG] * 3, bias_sigma0=[0.05] * 3)
+    for k in range(n):
+        y = f.step(k * T, T, np.r_[w[k] + b, att[k], 1.0])
+    assert np.max(np.abs(y[BIAS] - b)) < 1e-6
+    assert np.max(np.abs(y[EST] - att[-1])) < 1e-8
+
+
+@pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_corr_time": 0.5,
+                                 "scale_error": [0.02] * 3},
+                                {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]}])
+def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
+    """1 h at 0.1 s (36 000 steps), noisy rates and FK, biases drifting: P symmetric to 1e-12 relative,
+    every eigenvalue > 0, at every 100th step."""
+    T, n = 0.1, 36000
+    rng = np.random.default_rng(3)
+    w, att = motion(n, T)
+    drift = np.cumsum(rng.normal(0.0, 1e-5, (n, 3)), axis=0)
+    f = FuzzyEKF(**kw)
+    for k in range(n):
+        u = np.r_[w[k] + drift[k] + rng.normal(0.0, 0.003, 3), att[k] + rng.normal(0.0, 0.002, 3), 1.0]
+        f.step(k * T, T, u)
+        if k % 100 == 99:
+            P = f.kf.P
+            assert np.max(np.abs(P - P.T)) <= 1e-12 * np.max(np.abs(P))
+            assert np.min(np.linalg.eigvalsh(P)) > 0.0
+    assert np.all(np.abs(f.kf.x[3:6] - drift[-1]) < 0.01)  # and it still tracks the biases
+
+
+def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
+    f = FuzzyEKF(filter="bias_kf", x0=[0.01, 0.02, 0.03])
+    y = f.step(0.0, 0.01, np.r_[0.1, 0.1, 0.1, 0.5, 0.5, 0.5, 0.0])
+    assert np.array_equal(y[EST], [0.01, 0.02, 0.03]) and np.array_equal(y[BIAS], [0.0, 0.0, 0.0])
+    assert f.kf is None
+
+
+@pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
+                                 {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3}])
+def test_bias_filter_parameters_out_of_range_are_refused(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        FuzzyEKF(**bad)

@@ -1,0 +1,48 @@
+"""The estimator study in a reduced mode (gyroalign/study.py): one seed pair no tuning used, two
+non-periodic motions, 30 s through the chain (the co-simulation's cores, bit for bit)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gyroalign import study
+
+SEEDS = (1, 0)  # neither a tuning nor an evaluation pair
+assert SEEDS not in study.TUNE_SEEDS + study.EVAL_SEEDS
+
+
+@pytest.fixture(scope="module", params=["multisine", "profile"])
+def norms(request):
+    sc = study.chain_scores(request.param, SEEDS, stop_time=30.0)
+    return {est: float(np.linalg.norm(rms)) for est, (rms, _) in sc.items()}, sc
+
+
+def test_headline_ordering(norms):
+    """The bias filter beats FK, the thesis's fuzzy EKF (by 2×), the gyro alone and the simpler peers;
+    the thesis's chain is worse than FK alone on non-periodic motion (dynamic compensation)."""
+    n, _ = norms
+    best = n["bias_kf"]
+    assert best < n["fk"] and best <= 0.5 * n["fuzzy_ekf"] and best < 0.1 * n["gyro_static"]
+    assert best < min(n["complementary"], n["mahony"], n["madgwick"])
+    assert best <= 1.05 * n["filterpy_kf"]  # the same model as our fixed-Q/R filter: equal, not worse
+    assert n["fuzzy_ekf"] > n["fk"]
+
+
+def test_bias_filter_is_never_worse_than_fk_on_an_axis(norms):
+    _, sc = norms
+    assert np.all(sc["bias_kf"][0] < sc["fk"][0])
+
+
+def test_report_has_every_estimator_and_the_targets(norms):
+    _, sc = norms
+    thesis_run = {"fuzzy_ekf", "ekf_fixed", "ekf_ratio", "gyro_dyn"}
+    per_run = {"fuzzy_ekf": {e: v for e, v in sc.items() if e in thesis_run},
+               "bias_kf": {e: v for e, v in sc.items() if e not in thesis_run}}
+    pairs = (SEEDS, (2, 1))
+    raw = {"scenarios": ["multisine"], "seeds": list(pairs), "oracles": {"multisine": study.experiments.BEST_KF},
+           "bias": {("multisine", SEEDS, "bias_kf"): (np.zeros(3), np.full(3, 1e-3))}, "series": None, "wall": 1.0,
+           "scores": {("multisine", s, run): v for s in pairs for run, v in per_run.items()}}
+    text = study.report(raw)
+    for label in study.LABELS.values():
+        assert label in text
+    assert "| bias_kf RMS norm ≤ oracle on every scenario |" in text
