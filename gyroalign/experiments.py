@@ -5,11 +5,15 @@ cores' defaults, per component. The same data feed the monolithic chain
 (``chain.run_chain(experiment.params, experiment.stop_time)``) and the SSP
 parameter sets (``ssp/<name>/<component>.ssv``), so both run the same thing.
 ``with_seeds`` is the parameter set the findings test, the figures and the
-benchmarks share (scoring: gyroalign/scoring.py).
+benchmarks share (scoring: gyroalign/scoring.py). The chapter-4 experiments run
+the thesis's choices (``_LITERAL``, ``FK_THESIS``); gyroalign/figures.py names
+the improved variants beside them.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+from . import alignment, calibration
 
 
 @dataclass(frozen=True)
@@ -26,9 +30,16 @@ _PITCH = {"scenario": "pitch_sin"}
 _NO_STATIC = {"static_mode": "off"}
 _RAW = {"static_mode": "off", "lowpass": False}
 _STATIC = {"static_mode": "online"}
-# the dynamic windows skip the smooth start and the ringing after it (the compensator's default
-# dyn_skip = 2, components/compensator/README.md)
-_DYN1 = {"static_mode": "online", "dyn1": True}
+# The thesis's choices: the gyro mounted as §3.1 aligns it (align_matrix = (I + M̂)⁻¹ of `gyroalign
+# align`), static compensation offline from many rest runs (§3.2.1, §4.2; `gyroalign calibrate`), every
+# dynamic window used from the rise (dyn_skip = 0), FK of the commanded joints (§4.4: FK "equals the
+# theoretical value").
+MOUNTED = calibration.read(calibration.MOUNTING)["compensator"]
+OFFLINE = {"static_mode": "offline", **calibration.read(calibration.STATIC)["compensator"]}
+_LITERAL = {**MOUNTED, **OFFLINE, "dyn_skip": 0}
+FK_THESIS = {"fk_source": "command"}
+_MOUNTED_RAW, _MOUNTED_NO_STATIC = {**MOUNTED, **_RAW}, {**MOUNTED, **_NO_STATIC}
+_DYN1 = {**_LITERAL, "dyn1": True}
 _DYN2 = {**_DYN1, "dyn2": True}  # dyn 2 as the thesis: start/end samples
 _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive window means
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
@@ -45,23 +56,26 @@ EXPERIMENTS = {
     e.name: e
     for e in (
         Experiment("rest_raw", ("4-1", "4-2"), "At rest: raw rates and the angles they integrate to", 60.0,
-                   {"motion_profile": _REST, "compensator": _RAW}),
+                   {"motion_profile": _REST, "compensator": _MOUNTED_RAW, "platform": FK_THESIS}),
         Experiment("rest_filtered", ("4-3", "4-4"), "At rest: low-pass filtered rates and quaternion angles", 60.0,
-                   {"motion_profile": _REST, "compensator": _NO_STATIC}),
+                   {"motion_profile": _REST, "compensator": _MOUNTED_NO_STATIC, "platform": FK_THESIS}),
         Experiment("pitch_nostatic", ("4-5", "4-6"), "Pitch sine, no static compensation", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _NO_STATIC}),
+                   {"motion_profile": _PITCH, "compensator": _MOUNTED_NO_STATIC, "platform": FK_THESIS}),
         Experiment("pitch_static", ("4-7", "4-8"), "Pitch sine, static compensation", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _STATIC}),
+                   {"motion_profile": _PITCH, "compensator": _LITERAL, "platform": FK_THESIS}),
         Experiment("pitch_dyn1", ("4-9", "4-10"), "Pitch sine, static + dynamic compensation 1", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _DYN1}),
+                   {"motion_profile": _PITCH, "compensator": _DYN1, "platform": FK_THESIS}),
         Experiment("pitch_dyn2", ("4-11", "4-12"), "Pitch sine, static + dynamic compensation 1 and 2", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _DYN2}),
+                   {"motion_profile": _PITCH, "compensator": _DYN2, "platform": FK_THESIS}),
         Experiment("pitch_dyn2_means", (), "Pitch sine, static + dynamic compensation 1 and 2, slope from window means",
-                   60.0, {"motion_profile": _PITCH, "compensator": _DYN2_MEANS}),
+                   60.0, {"motion_profile": _PITCH, "compensator": _DYN2_MEANS, "platform": FK_THESIS}),
         Experiment("pitch_sin", ("4-13",), "Pitch sine, full compensation and the thesis's fuzzy EKF", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF}),
+                   {"motion_profile": _PITCH, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF, "platform": FK_THESIS}),
         Experiment("multisine", (), "Multisine motion with the pitch_sin estimator: dynamic compensation's limit",
-                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF}),
+                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": _DYN2, "fuzzy_ekf": _FUZZY_EKF,
+                          "platform": FK_THESIS}),
+        *(Experiment(name, (), f"Alignment (§3.1): {scenario[:-4]} sine, raw gyro rates, no correction",
+                     alignment.STOP_TIME, alignment.run_params(scenario)) for name, scenario in alignment.RUNS),
         Experiment("best_pitch_sin", (), "Pitch sine, the best chain: static compensation and the bias KF", 60.0,
                    {"motion_profile": _PITCH, "compensator": _STATIC, "fuzzy_ekf": BEST_KF}),
         Experiment("best_multisine", (), "Multisine motion, the best chain: static compensation and the bias KF",

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from gyroalign_components.common.ports import AXES, EULER  # noqa: E402
 from gyroalign_components.common.rotation import wrap_angle  # noqa: E402
 
-from . import chain, experiments, master, scoring, system  # noqa: E402
+from . import alignment, calibration, chain, experiments, master, scoring, ssp_build, system  # noqa: E402
 from .files import temp_beside  # noqa: E402
 from .progress import bar  # noqa: E402
 from .scoring import DEG, TRUTH, start_index, vec  # noqa: E402
@@ -56,30 +56,70 @@ FIGURES = {
     "multisine": ("multisine", "ekf", "Multisine (beyond the thesis): gyro only, FK and fuzzy EKF vs truth"),
 }
 
-# run -> (experiment, extra co-simulation parameters): the experiments, and the variants the
-# comparison adds on the same seeds
-VARIANTS = {
-    "pitch_sin_fixed": ("pitch_sin", {"fuzzy_ekf.weighting": "fixed"}),
-    "pitch_sin_ratio": ("pitch_sin", {"fuzzy_ekf.weighting": "ratio"}),
-    "pitch_sin_full": ("pitch_sin", {"fuzzy_ekf.mode": "full"}),
-    "pitch_sin_means": ("pitch_sin", {"compensator.dyn2_method": "window_means"}),
-    "multisine_static": ("multisine", {"compensator.dyn1": False, "compensator.dyn2": False}),
+# The chapter-4 experiments run the thesis's choices (gyroalign/experiments.py); each choice we make
+# differently is named here: choice -> {component: {parameter: value}}
+IMPROVED = {
+    "online": {"compensator": {"static_mode": "online"}},  # static bias from this run's own rest window
+    "full_alignment": {"compensator": calibration.read(calibration.FULL)["compensator"]},  # K̂⁻¹: scale too
+    "skip2": {"compensator": {"dyn_skip": 2}},  # the smooth start and the ringing after it left out
+    "window_means": {"compensator": {"dyn2_method": "window_means"}},  # the dyn-2 slope from window means
+    "encoders": {"platform": {"fk_source": "encoders"}},  # FK of the measured joints
 }
-RUNS = {**{n: (n, {}) for n in experiments.EXPERIMENTS}, **VARIANTS}
+UNALIGNED = {"compensator": {"align_matrix": np.eye(3)}}
+
+
+def merged(*overrides: dict) -> dict:
+    """{component: {parameter: value}} of several override sets, later ones winning."""
+    out: dict = {}
+    for o in overrides:
+        for comp, values in o.items():
+            out[comp] = {**out.get(comp, {}), **values}
+    return out
+
+
+CHAPTER4 = ("rest_raw", "rest_filtered", "pitch_nostatic", "pitch_static", "pitch_dyn1", "pitch_dyn2", "pitch_sin",
+            "multisine")
+# run -> (experiment, overrides): the experiments, and the variants on the same seeds: every chapter-4
+# run with all the improved choices (<experiment>_improved), single choices, the estimator variants
+VARIANTS = {
+    **{f"{e}_improved": (e, merged(*IMPROVED.values())) for e in CHAPTER4},
+    "pitch_static_online": ("pitch_static", IMPROVED["online"]),
+    "pitch_static_unaligned": ("pitch_static", UNALIGNED),
+    "pitch_static_full_alignment": ("pitch_static", IMPROVED["full_alignment"]),
+    "pitch_dyn1_skip2": ("pitch_dyn1", IMPROVED["skip2"]),
+    "pitch_dyn2_skip2": ("pitch_dyn2", IMPROVED["skip2"]),
+    "pitch_sin_encoders": ("pitch_sin", IMPROVED["encoders"]),
+    "pitch_sin_fixed": ("pitch_sin", {"fuzzy_ekf": {"weighting": "fixed"}}),
+    "pitch_sin_ratio": ("pitch_sin", {"fuzzy_ekf": {"weighting": "ratio"}}),
+    "pitch_sin_full": ("pitch_sin", {"fuzzy_ekf": {"mode": "full"}}),
+    "pitch_sin_means": ("pitch_sin", IMPROVED["window_means"]),
+    "multisine_static": ("multisine", {"compensator": {"dyn1": False, "dyn2": False}}),
+}
+RUNS = {**{n: (n, {}) for n in CHAPTER4}, **VARIANTS}
+
+
+def flat(overrides: dict) -> dict:
+    """{component: {parameter: value}} as the co-simulation's {"<component>.<FMI scalar name>": value}."""
+    return {f"{comp}.{name}": v for comp, values in overrides.items()
+            for _, name, v in ssp_build.scalar_parameters(comp, values)}
 
 # the estimators compared on the pitch sine: label -> (run, attitude signal)
 ESTIMATORS = {
     "gyro, no compensation (4-6)": ("pitch_nostatic", GYRO),
-    "gyro, static (4-8)": ("pitch_static", GYRO),
-    "gyro, static + dyn 1 (4-10)": ("pitch_dyn1", GYRO),
+    "gyro, static offline, thesis (4-8)": ("pitch_static", GYRO),
+    "gyro, static online": ("pitch_static_online", GYRO),
+    "gyro, static + dyn 1, thesis (4-10)": ("pitch_dyn1", GYRO),
+    "gyro, static + dyn 1, improved": ("pitch_dyn1_improved", GYRO),
     "gyro, + dyn 2 endpoints, thesis (4-12)": ("pitch_dyn2", GYRO),
-    "gyro, + dyn 2 window means": ("pitch_dyn2_means", GYRO),
-    "FK only": ("pitch_sin", FK),
+    "gyro, + dyn 2, improved (window means)": ("pitch_dyn2_improved", GYRO),
+    "FK of the commanded joints, thesis": ("pitch_sin", FK),
+    "FK of the encoders": ("pitch_sin_encoders", FK),
     "EKF, fixed Q/R (α = β = 0)": ("pitch_sin_fixed", EKF),
     "fuzzy EKF, thesis (α = β) (4-13)": ("pitch_sin", EKF),
     "fuzzy EKF, ratio (α = f, β = −f)": ("pitch_sin_ratio", EKF),
     "EKF, linearised F (full), thesis weighting": ("pitch_sin_full", EKF),
-    "fuzzy EKF, thesis, on dyn-2 window-means rates": ("pitch_sin_means", EKF),
+    "fuzzy EKF, thesis, on encoder FK": ("pitch_sin_encoders", EKF),
+    "fuzzy EKF, thesis, improved chain": ("pitch_sin_improved", EKF),
 }
 SEEDS = ((1, 0), (2, 1), (3, 2), (4, 3), (5, 4))  # (gyro seed, platform seed); the first are the defaults
 
@@ -116,15 +156,16 @@ def estimates(name: str) -> dict:
 
 
 def summary_rows(results: dict) -> list[dict]:
-    """One row per experiment, estimate and axis (the experiments among ``results``)."""
+    """One row per chapter-4 run (literal and improved, those among ``results``), estimate and axis."""
     rows = []
-    for name, r in results.items():
-        if name not in experiments.EXPERIMENTS:
-            continue
-        for est_name, field in estimates(name).items():
-            for axis, s in zip(EULER, score(r, field)):
-                rows.append({"experiment": name, "figures": "/".join(experiments.get(name).figures),
-                             "estimate": est_name, "axis": axis, **s})
+    for name in CHAPTER4:
+        for run in (name, f"{name}_improved"):
+            if run not in results:
+                continue
+            for est_name, field in estimates(name).items():
+                for axis, s in zip(EULER, score(results[run], field)):
+                    rows.append({"experiment": run, "figures": "/".join(experiments.get(name).figures),
+                                 "estimate": est_name, "axis": axis, **s})
     return rows
 
 
@@ -137,31 +178,27 @@ def comparison(results: dict) -> dict:
 
 def chain_params(run: str, seeds: tuple[int, int]) -> dict:
     """The chain's parameters of ``run`` (experiment + variant) with (gyro, platform) seeds."""
-    exp, extra = RUNS[run]
-    overrides = {}
-    for name, value in extra.items():
-        comp, _, var = name.partition(".")
-        overrides.setdefault(comp, {})[var] = value
+    exp, overrides = RUNS[run]
     return experiments.with_seeds(exp, seeds, overrides)
 
 
+UPSTREAM = ("motion_profile", "platform", "gyro")  # what chain.rerun keeps from the recorded run
+
+
 def seed_table(seeds=SEEDS, stop_time: float | None = None) -> dict:
-    """label -> (RMS per axis, max |e| over the axes) per seed, arrays (n_seeds, 3) and (n_seeds,):
-    one chain run of pitch_sin per seed, the compensator and EKF re-stepped for each estimator."""
+    """label -> (RMS per axis, max |e| over the axes) per seed, arrays (n_seeds, 3) and (n_seeds,): per
+    seed one chain run per distinct upstream parameter set of the estimators' runs, the compensator and
+    EKF re-stepped on it for each estimator."""
     stop = experiments.get("pitch_sin").stop_time if stop_time is None else stop_time
-    runs = sorted({run for run, _ in ESTIMATORS.values()})
     out = {label: ([], []) for label in ESTIMATORS}
     for s in seeds:
-        base_p = chain_params("pitch_sin", s)
-        base = chain.run_chain(base_p, stop)
-        recs = {}
-        for run in runs:
-            p = chain_params(run, s)
-            if any(p.get(c) != base_p.get(c) for c in ("motion_profile", "platform", "gyro")):
-                raise ValueError(f"run {run}: upstream parameters differ from pitch_sin's; cannot re-step")
-            recs[run] = chain.rerun(base, p)
+        bases = {}
         for label, (run, field) in ESTIMATORS.items():
-            sc = score(recs[run], field)
+            p = chain_params(run, s)
+            key = repr([p.get(c) for c in UPSTREAM])
+            if key not in bases:
+                bases[key] = chain.run_chain(p, stop)
+            sc = score(chain.rerun(bases[key], p), field)
             out[label][0].append([a["rms_deg"] for a in sc])
             out[label][1].append(max(a["max_deg"] for a in sc))
     return {label: (np.array(rms), np.array(mx)) for label, (rms, mx) in out.items()}
@@ -232,64 +269,124 @@ def _ratio(a: float, b: float) -> str:
     return f"{a / b:.3g}×" if b > 0 else "∞×"
 
 
-def _axes_better(est, *others) -> bool | str:
-    """True if est's RMS is below every other's on every axis, False on none, else which axes."""
-    better = [EULER[j] for j in range(3) if all(est[j] < o[j] for o in others)]
-    return True if len(better) == 3 else (f"partly: {', '.join(better)} only" if better else False)
+def _halves(*parts: tuple[str, bool]) -> bool | str:
+    """A claim of several parts: True if every part holds, False if none, else which part holds."""
+    held = [name for name, ok in parts if ok]
+    if len(held) == len(parts):
+        return True
+    return f"partly: {', '.join(held)} only" if held else False
 
 
-def _notes(res: dict) -> dict:
-    """figure -> (thesis's claim, what the runs show, verdict: True, False, None or a qualified string)."""
-    raw_m, raw_sd = rate_stats(res["rest_raw"], "compensator.rate_raw")
-    filt_m, filt_sd = rate_stats(res["rest_filtered"], "compensator.rate_filt")
-    nos_m, _ = rate_stats(res["pitch_nostatic"], "compensator.rate_comp")
-    sta_m, _ = rate_stats(res["pitch_static"], "compensator.rate_comp")
-    d1_m, d1_sd = rate_stats(res["pitch_dyn1"], "compensator.rate_comp")
-    d2_m, d2_sd = rate_stats(res["pitch_dyn2"], "compensator.rate_comp")
-    dr = {n: _drift(res, n) for n in ("rest_raw", "rest_filtered", "pitch_nostatic", "pitch_static", "pitch_dyn1")}
-    off = [0, 2]
-    r1, r2, rm = _rms(res, "pitch_dyn1"), _rms(res, "pitch_dyn2"), _rms(res, "pitch_dyn2_means")
-    rg, rf, re = (_rms(res, "pitch_sin", x) for x in (GYRO, FK, EKF))
-    ms, md = _norm(_rms(res, "multisine_static")), _norm(_rms(res, "multisine"))
-    nos_rms, nos_max = _rms(res, "pitch_nostatic"), [a["max_deg"] for a in score(res["pitch_nostatic"], GYRO)]
+def _increment_sd(r: np.ndarray) -> np.ndarray:
+    """SD per axis of the gyro attitude's sample-to-sample increments from the rise (°): its noise."""
+    return np.std(np.diff(vec(r, GYRO)[start_index(r):], axis=0), axis=0) * DEG
+
+
+# figure -> (the thesis's words, translated; section; where it is silent and what we chose)
+CLAIMS = {
+    "4-1": ("when the upper platform is level and still, because of external high-frequency noise and the "
+            "general gyro errors the measured angular rates are not zero as the theoretical value is", "§4.1",
+            "silent on the gyro's error magnitudes: ADXRS150-class defaults (components/gyro)"),
+    "4-2": ("so the three angles computed from the three rates directly by the quaternion method will not stay "
+            "still either", "§4.1", "as 4-1"),
+    "4-3": ("before every quaternion computation the rates first pass a second-order filter designed with "
+            "fourth-order Runge-Kutta numerical integration, which removes the high-frequency noise", "§4.1",
+            "silent on the filter's cut-off and damping: 20 Hz, ζ = 1/√2 (components/compensator)"),
+    "4-4": ("to lower the effect of the external high-frequency noise and of the gyro's own errors … the figures "
+            "prove that our analysis and solution are quite correct", "§4.1",
+            "as 4-3; two parts are tested: (a) the noise on the angles falls (SD of the angle's sample-to-sample "
+            "increments), (b) the effect of the gyro's own errors, the drift, falls by at least 10 %"),
+    "4-5": ("because of the gyros' own dynamic/static errors the measured angular rates are not the same as the "
+            "theoretical values", "§4.2", "—"),
+    "4-6": ("so the three angles computed from the three rates directly by the quaternion method will certainly "
+            "not have a large error from the real platform attitude, as fig. 4-6 shows", "§4.2",
+            "the sentence's 'not' contradicts its 'so' and the figure; we test the evident meaning, a large "
+            "error (max |error| > 1°)"),
+    "4-7": ("first many experiments give the data, MATLAB estimates the mean angular-rate error of each gyro, and "
+            "in the real measurement the mean error is subtracted; the effect is very significant, this method "
+            "effectively improves the error of the measured angular rate", "§4.2",
+            "silent on how many runs, how long, over which window, and on how the gyro's bias repeats from one "
+            "switch-on to the next: 20 rest runs of 60 s, the mean from the rise of running (gyroalign "
+            "calibrate); turn-on repeatability 0.1 °/s (1σ, assumed). Tested: the mean rate error falls on "
+            "every axis"),
+    "4-8": ("this method effectively improves the error of the measured angular rate and so corrects the platform "
+            "attitude computed by the quaternions … although static compensation has an obvious effect, it cannot "
+            "remove the drift error completely", "§4.2, §4.3",
+            "as 4-7; two parts: (a) the drift falls at least twofold, (b) drift is left (> 0.1 °/min)"),
+    "4-9": ("dynamic compensation (1) on the rates", "§4.3", "silent on where the first window starts: every "
+            "window from the rise (dyn_skip 0)"),
+    "4-10": ("its compensation effectively improves the drift of its Y axis, but the drift of the other two axes "
+             "shows no obvious change", "§4.3", "as 4-9; two parts: (a) the pitch drift falls at least twofold, "
+             "(b) the roll and yaw drifts change by less than twofold either way"),
+    "4-11": ("dynamic compensation (2) on the non-primary axes (X, Z), after dynamic compensation (1)", "§4.3",
+             "silent on the line's anchor: dyn 1's window mean (components/compensator)"),
+    "4-12": ("it effectively improves the drift of the other, non-primary axes", "§4.3",
+             "as 4-11; tested: the roll and yaw drifts fall at least twofold against dyn 1 alone"),
+    "4-13": ("the intelligent EKF can completely eliminate the gyro's error and correct the non-real platform "
+             "attitude from the forward kinematics, and so obtain the value closest to the real attitude", "§4.4",
+             "FK as the thesis ran it: of the commanded joints ('its estimated attitude equals the theoretical "
+             "value', §4.4); two parts: (a) the EKF beats the gyro-only attitude on every axis, (b) it beats FK on "
+             "every axis (RMS)"),
+    "multisine": ("(not in the thesis) dynamic compensation assumes periodic zero-mean motion; on other motion "
+                  "it removes real signal", "SPEC §4", "—"),
+}
+IMPROVED_TEXT = ("static compensation online (this run's rest mean), the alignment K̂⁻¹ (scale factors too), "
+                 "dyn_skip 2, the dyn-2 slope from window means, FK of the encoders")
+
+
+def _checks(res: dict, sfx: str) -> dict:
+    """figure -> (what the runs show, verdict) on the literal runs (sfx "") or the improved ones ("_improved")."""
+    def r(n):
+        return res[n + sfx]
+
+    def drift(n):
+        return _drift(res, n + sfx)
+
+    raw_m, raw_sd = rate_stats(r("rest_raw"), "compensator.rate_raw")
+    _, filt_sd = rate_stats(r("rest_filtered"), "compensator.rate_filt")
+    nos_m, _ = rate_stats(r("pitch_nostatic"), "compensator.rate_comp")
+    sta_m, _ = rate_stats(r("pitch_static"), "compensator.rate_comp")
+    d1_m, d1_sd = rate_stats(r("pitch_dyn1"), "compensator.rate_comp")
+    d2_m, d2_sd = rate_stats(r("pitch_dyn2"), "compensator.rate_comp")
+    dr = {n: drift(n) for n in ("rest_raw", "rest_filtered", "pitch_nostatic", "pitch_static", "pitch_dyn1",
+                                "pitch_dyn2")}
+    inc_raw, inc_filt = _increment_sd(r("rest_raw")), _increment_sd(r("rest_filtered"))
+    rg, rf, re = (_rms(res, "pitch_sin" + sfx, x) for x in (GYRO, FK, EKF))
+    nos_max = [a["max_deg"] for a in score(r("pitch_nostatic"), GYRO)]
+    ms, md = _norm(_rms(res, "multisine_static")), _norm(_rms(res, "multisine" + sfx))
+    side = [abs(dr["pitch_dyn1"][j]) / abs(dr["pitch_static"][j]) for j in (0, 2)]
+    d2 = [abs(dr["pitch_dyn2"][j]) / abs(dr["pitch_dyn1"][j]) for j in (0, 2)]
     return {
-        "4-1": ("at rest the measured rates are not zero (high-frequency noise, the gyro's own errors)",
-                f"rate error mean {_v(raw_m, '°/s')}, SD {_v(raw_sd, '°/s')}", bool(np.all(raw_sd > 0))),
-        "4-2": ("so the angles integrated from them do not stay still",
-                f"drift {_v(dr['rest_raw'], '°/min')}", _norm(dr["rest_raw"]) > 1.0),
-        "4-3": ("the 2nd-order low pass (RK4) removes the high-frequency noise",
-                f"rate SD {_v(raw_sd, '°/s')} → {_v(filt_sd, '°/s')}", bool(np.all(filt_sd < raw_sd))),
-        "4-4": ("filtering before the quaternion integration lowers the effect of the noise and the gyro's errors "
-                "on the angles ('proves our analysis and solution correct')",
-                f"drift {_v(dr['rest_raw'], '°/min')} → {_v(dr['rest_filtered'], '°/min')}: the low pass removes "
-                f"noise, not the bias that drives the drift", _norm(dr["rest_filtered"]) < 0.5 * _norm(dr["rest_raw"])),
-        "4-5": ("moving, without static compensation the measured rates differ from the true ones",
-                f"rate error mean {_v(nos_m, '°/s')}", bool(np.any(np.abs(nos_m) > 0.01))),
-        "4-6": ("so the angles depart far from the platform's attitude",
-                f"RMS {_v(nos_rms, '°')}, max {_v(nos_max, '°')}", max(nos_max) > 1.0),
-        "4-7": ("static compensation (the rest mean subtracted) cuts the rate error markedly",
-                f"rate error mean {_v(nos_m, '°/s')} → {_v(sta_m, '°/s')}", _norm(sta_m) < 0.5 * _norm(nos_m)),
-        "4-8": ("and the angle error: 'very significant', but some drift is left",
-                f"drift {_v(dr['pitch_nostatic'], '°/min')} → {_v(dr['pitch_static'], '°/min')} "
+        "4-1": (f"rate error mean {_v(raw_m, '°/s')}, SD {_v(raw_sd, '°/s')}",
+                bool(np.all(raw_sd > 0) and np.any(np.abs(raw_m) > 0.01))),
+        "4-2": (f"drift {_v(dr['rest_raw'], '°/min')}", _norm(dr["rest_raw"]) > 1.0),
+        "4-3": (f"rate SD {_v(raw_sd, '°/s')} → {_v(filt_sd, '°/s')}", bool(np.all(filt_sd < raw_sd))),
+        "4-4": (f"(a) angle-increment SD {_v(inc_raw, '°')} → {_v(inc_filt, '°')}; (b) drift "
+                f"{_v(dr['rest_raw'], '°/min')} → {_v(dr['rest_filtered'], '°/min')} (the low pass removes noise, "
+                "not the bias that drives the drift)",
+                _halves(("(a)", bool(np.all(inc_filt < inc_raw))),
+                        ("(b)", _norm(dr["rest_filtered"]) < 0.9 * _norm(dr["rest_raw"])))),
+        "4-5": (f"rate error mean {_v(nos_m, '°/s')}", bool(np.any(np.abs(nos_m) > 0.01))),
+        "4-6": (f"max |error| {_v(nos_max, '°')}", max(nos_max) > 1.0),
+        "4-7": (f"rate error mean {_v(nos_m, '°/s')} → {_v(sta_m, '°/s')}",
+                bool(np.all(np.abs(sta_m) < np.abs(nos_m)))),
+        "4-8": (f"drift {_v(dr['pitch_nostatic'], '°/min')} → {_v(dr['pitch_static'], '°/min')} "
                 f"({_ratio(_norm(dr['pitch_nostatic']), _norm(dr['pitch_static']))} less)",
-                _norm(dr["pitch_static"]) < 0.5 * _norm(dr["pitch_nostatic"])),
-        "4-9": ("dynamic compensation 1 (moving 3 s window mean) on the rates",
-                f"rate error mean {_v(d1_m, '°/s')}, SD {_v(d1_sd, '°/s')}", None),
-        "4-10": ("dyn 1 cures the Y (pitch) axis drift; the other two axes barely change",
-                 f"pitch drift {_g(dr['pitch_static'][1])} → {_g(dr['pitch_dyn1'][1])} °/min; roll, yaw "
+                _halves(("(a)", _norm(dr["pitch_static"]) < 0.5 * _norm(dr["pitch_nostatic"])),
+                        ("(b)", _norm(dr["pitch_static"]) > 0.1))),
+        "4-9": (f"rate error mean {_v(d1_m, '°/s')}, SD {_v(d1_sd, '°/s')}", None),
+        "4-10": (f"(a) pitch drift {_g(dr['pitch_static'][1])} → {_g(dr['pitch_dyn1'][1])} °/min; (b) roll, yaw "
                  f"{_g(dr['pitch_static'][0])}, {_g(dr['pitch_static'][2])} → {_g(dr['pitch_dyn1'][0])}, "
-                 f"{_g(dr['pitch_dyn1'][2])} °/min", abs(dr["pitch_dyn1"][1]) < 0.5 * abs(dr["pitch_static"][1])),
-        "4-11": ("dynamic compensation 2 (start/end slope per period, X and Z axes) on the rates",
-                 f"rate error mean {_v(d2_m, '°/s')}, SD {_v(d2_sd, '°/s')}", None),
-        "4-12": ("dyn 2 cures the drift of the non-primary axes (X, Z)",
-                 f"roll, yaw RMS {_g(r1[0])}, {_g(r1[2])}° (dyn 1) → {_g(r2[0])}, {_g(r2[2])}° (thesis endpoints); "
-                 f"{_g(rm[0])}, {_g(rm[2])}° with the slope from window means", bool(np.all(r2[off] < r1[off]))),
-        "4-13": ("the fuzzy EKF removes the gyro's error entirely and corrects the FK: closest to the truth",
-                 f"RMS roll, pitch, yaw: gyro only {_v(rg, '°')}, FK only {_v(rf, '°')}, fuzzy EKF {_v(re, '°')}; "
-                 f"3-axis {_g(_norm(rg))}°, {_g(_norm(rf))}°, {_g(_norm(re))}°", _axes_better(re, rf, rg)),
-        "multisine": ("(SPEC §4, not in the thesis) dynamic compensation assumes periodic zero-mean motion; "
-                      "on other motion it removes real signal",
-                      f"gyro-only 3-axis RMS {_g(ms)}° with static compensation → {_g(md)}° with dyn 1 + 2",
+                 f"{_g(dr['pitch_dyn1'][2])} °/min (|ratio| {_g(side[0])}, {_g(side[1])})",
+                 _halves(("(a)", abs(dr["pitch_dyn1"][1]) < 0.5 * abs(dr["pitch_static"][1])),
+                         ("(b)", all(0.5 < x < 2.0 for x in side)))),
+        "4-11": (f"rate error mean {_v(d2_m, '°/s')}, SD {_v(d2_sd, '°/s')}", None),
+        "4-12": (f"roll, yaw drift {_g(dr['pitch_dyn1'][0])}, {_g(dr['pitch_dyn1'][2])} °/min (dyn 1) → "
+                 f"{_g(dr['pitch_dyn2'][0])}, {_g(dr['pitch_dyn2'][2])} °/min (+ dyn 2; |ratio| {_g(d2[0])}, "
+                 f"{_g(d2[1])})", all(x < 0.5 for x in d2)),
+        "4-13": (f"RMS roll, pitch, yaw: gyro only {_v(rg, '°')}, FK {_v(rf, '°')}, fuzzy EKF {_v(re, '°')}",
+                 _halves(("(a)", bool(np.all(re < rg))), ("(b)", bool(np.all(re < rf))))),
+        "multisine": (f"gyro-only 3-axis RMS {_g(ms)}° with static compensation → {_g(md)}° with dyn 1 + 2",
                       md > ms),
     }
 
@@ -407,50 +504,159 @@ def figure_file(fig_id: str) -> str:
 
 def run_all(stop_time: float | None = None, master_name: str = "gauss-seidel", progress: bool = False) -> dict:
     """Co-simulate every run (experiments and variants); name -> structured record."""
-    return {name: master.simulate(exp, stop_time=stop_time, master=master_name, parameters=extra, progress=progress)
-            for name, (exp, extra) in bar(RUNS.items(), total=len(RUNS), desc="figures")}
+    return {name: master.simulate(exp, stop_time=stop_time, master=master_name, parameters=flat(extra),
+                                  progress=progress) for name, (exp, extra) in bar(RUNS.items(), total=len(RUNS),
+                                                                                   desc="figures")}
 
 
-def readme(res: dict, rows: list[dict], table: dict, seeds) -> str:
-    notes = _notes(res)
-    def verdict(v):
-        return f"**holds {v}**" if isinstance(v, str) else {True: "holds", False: "**does not hold**", None: "shown"}[v]
-    figs = "\n".join(f"- **{'Fig. ' + f if f[0].isdigit() else f}** — {FIGURES[f][2]}. Thesis: {notes[f][0]}. "
-                     f"Here: {notes[f][1]} → {verdict(notes[f][2])}.\n\n  ![{f}]({figure_file(f)})"
-                     for f in FIGURES)
+def _verdict(v) -> str:
+    return f"**holds {v}**" if isinstance(v, str) else {True: "holds", False: "**does not hold**", None: "shown"}[v]
+
+
+def figures_md(res: dict) -> str:
+    """Per figure: the thesis's words, where it is silent and what we chose, the literal and the improved run."""
+    lit, imp = _checks(res, ""), _checks(res, "_improved")
+    out = []
+    for f, (name, _, title) in FIGURES.items():
+        quote, where, silent = CLAIMS[f]
+        head = f"- **{'Fig. ' + f if f[0].isdigit() else f}** — {title}. Thesis ({where}): “{quote}”."
+        if silent != "—":
+            head += f" Silent / chosen: {silent}."
+        out.append(f"{head}\n  - literal (`{name}`): {lit[f][0]} → {_verdict(lit[f][1])}\n"
+                   f"  - improved (`{name}_improved`): {imp[f][0]} → {_verdict(imp[f][1])}\n\n"
+                   f"  ![{f}]({figure_file(f)})")
+    return "\n".join(out) + "\n"
+
+
+def alignment_md(fit: alignment.Fit, acc: list[dict], res: dict) -> str:
+    """The alignment's estimates against the Gyro's true errors, its accuracy, the P/Q/R coupling before/after."""
+    K = alignment.true_K()
+    M, eps = K / np.diag(K)[:, None] - np.eye(3), np.diag(K) - 1.0
+    lines = ["| element | true | estimated ± SE | error / SE |", "|---|---|---|---|"]
+    for j in range(3):
+        lines.append(f"| ε_{AXES[j]} | {eps[j]:+.5f} | {fit.scale_error[j]:+.5f} ± {fit.K_se[j, j]:.5f} | "
+                     f"{(fit.scale_error[j] - eps[j]) / fit.K_se[j, j]:+.2f} |")
+    for i in range(3):
+        for j in range(3):
+            if i != j:
+                se = fit.misalignment_se[i, j]
+                lines.append(f"| M_{AXES[i]}{AXES[j]} | {M[i, j]:+.5f} | {fit.misalignment[i, j]:+.5f} ± {se:.5f} | "
+                             f"{(fit.misalignment[i, j] - M[i, j]) / se:+.2f} |")
+    bias = " · ".join(f"{n}: {_v(b * DEG, '°/s')}" for (n, _), b in zip(alignment.RUNS, fit.bias))
+    acc_lines = ["| amplitude (°) | run (s) | RMS error of M̂ | its mean SE | RMS error of ε̂ | its mean SE |",
+                 "|---|---|---|---|---|---|"]
+    acc_lines += [f"| {a['amplitude_deg']:g} | {a['stop_time']:g} | {a['misalignment_rms']:.2e} | "
+                  f"{a['misalignment_se']:.2e} | {a['scale_rms']:.2e} | {a['scale_se']:.2e} |" for a in acc]
+    cpl = ["| pitch_static run | alignment | P error / q | Q error / q | R error / q |", "|---|---|---|---|---|"]
+    for run, what in (("pitch_static_unaligned", "none (I)"), ("pitch_static", "mounting (I + M̂)⁻¹, literal"),
+                      ("pitch_static_full_alignment", "full K̂⁻¹")):
+        c = alignment.coupling(res[run])
+        cpl.append(f"| `{run}` | {what} | " + " | ".join(f"{x * 100:+.3f} %" for x in c) + " |")
+    return ("Thesis §3.1.3: the gyro is mounted on the platform's CG, the platform makes single-axis pitch sines, "
+            "the three rates are recorded and plotted “to observe the P, Q, R coupling, and so correct the "
+            "mounting position until the P, Q, R coupling is lowest”. The thesis gives no numbers and does it by "
+            "re-mounting; here `python -m gyroalign align` runs a roll, a pitch and a yaw sine (10°, 3 s, 60 s "
+            "each, three switch-ons), fits the gyro's rates to the platform's known body rates by least squares "
+            "(gyroalign/alignment.py) and writes `ssp/calibration/alignment_mounting.ssv` (the compensator's "
+            "`align_matrix` = (I + M̂)⁻¹, the mounting corrected: the literal runs) and `alignment_full.ssv` "
+            "(K̂⁻¹, scale factors too: the improved runs).\n\n"
+            f"The fit of the committed alignment (gyro seed {alignment.SEED}, chain; residual SD "
+            f"{_v(fit.residual_sd * DEG, '°/s')}, {fit.n} samples) against the Gyro's true errors:\n\n"
+            + "\n".join(lines) + f"\n\nTurn-on biases of the three runs (one per switch-on): {bias}.\n\n"
+            "Accuracy over gyro seeds 1, 2, 3 (chain): it grows with the amplitude and the run length as the "
+            "standard error 1/(amplitude·√samples) says.\n\n" + "\n".join(acc_lines)
+            + "\n\nP/Q/R cross-coupling on the chapter-4 pitch sine (co-simulation, seeds (1, 0)): the least-squares "
+            "slope of each axis's rate error (`rate_comp` − true body rate) on the true pitch rate q, from the rise "
+            "of running.\n\n" + "\n".join(cpl) + "\n\n![alignment](alignment.png)\n")
+
+
+def readme(res: dict, rows: list[dict], table: dict, seeds, align: tuple) -> str:
     seed_list, n_seeds = ", ".join(f"({g}, {p})" for g, p in seeds), len(seeds)
+    static = calibration.read(calibration.STATIC)["compensator"]["bias_offline"]
     return (
         "# Results: the thesis's chapter-4 experiments through the co-simulation\n\n"
         "Regenerate with `python -m gyroalign figures`. Every figure, the first and the last table come from "
         "co-simulation runs of the SSP system of the five FMUs (Gauss-Seidel master, 10 ms), default seeds "
-        "(gyro 1, platform 0); the seed table from the monolithic chain (the same cores). Scoring window: from "
-        "the rise of `running` (5 s) to the end; error = wrap(estimate − true attitude); drift = least-squares "
-        "slope of the error; RMS and max |error|.\n\n"
+        "(gyro 1, platform 0); the seed table and the alignment's accuracy from the monolithic chain (the same "
+        "cores, bit for bit). Scoring window: from the rise of `running` (5 s) to the end; error = wrap(estimate "
+        "− true attitude); drift = least-squares slope of the error; RMS and max |error|.\n\n"
+        "**Literal and improved.** Each chapter-4 experiment runs the thesis's choices: the gyro aligned as §3.1 "
+        "does it (the mounting corrected), static compensation offline from many rest runs (§3.2.1, §4.2), every "
+        "dynamic window used from the start (`dyn_skip` 0), FK of the commanded joints (§4.4: FK “equals the "
+        "theoretical value”). Its `<experiment>_improved` variant changes every choice we make differently: "
+        f"{IMPROVED_TEXT} (gyroalign/figures.py `IMPROVED`; single changes are the other `pitch_*` variants).\n\n"
+        "**What changed in this regeneration.** The Platform's `rate_true` is now the step-mean body rate from "
+        "the true attitude's increment, which integrates to the true attitude (before, the end-of-step rate fell "
+        "short of it by a few per cent); the Gyro's turn-on bias repeats only to 0.1 °/s (1σ) from one switch-on "
+        "to the next; the chapter-4 runs are the literal ones above. Numbers are not comparable with earlier "
+        "versions of this file.\n\n"
         "## Estimators on the pitch sine (same seeds, co-simulation)\n\n"
-        "Each row is a co-simulation run of the named experiment; the `pitch_sin_*` runs are pitch_sin with one "
-        "parameter changed through `master.simulate(parameters=...)`: `fuzzy_ekf.weighting = fixed | ratio`, "
-        "`fuzzy_ekf.mode = full`, `compensator.dyn2_method = window_means`.\n\n"
         + comparison_md(comparison(res))
         + f"\n## The same estimators over {n_seeds} seeds (monolithic chain)\n\n"
-        f"(gyro seed, platform seed) = {seed_list}; mean ± sample SD over the seeds. One `run_chain` of pitch_sin "
-        "per seed, the compensator and the EKF re-stepped with each estimator's parameters on its recorded inputs "
-        "(the chain's result bit for bit, tests/test_figures.py).\n\n"
+        f"(gyro seed, platform seed) = {seed_list}; mean ± sample SD over the seeds. Per seed one `run_chain` per "
+        "distinct platform setting, the compensator and the EKF re-stepped with each estimator's parameters on "
+        "its recorded inputs (the chain's result bit for bit, tests/test_figures.py).\n\n"
         + seed_md(table)
+        + "\n## Static compensation: offline (thesis) and online\n\n"
+        f"Offline: `python -m gyroalign calibrate` (20 rest runs, gyro seeds 1001–1020, 60 s; it prints the "
+        f"run-to-run SD and the standard error) wrote `ssp/calibration/static_offline.ssv`, bias_offline = "
+        f"{_v(static * DEG, '°/s')}. Online: the mean over this run's 5 s rest. The offline mean carries the "
+        "turn-on spread of the run it is applied to (0.1 °/s per axis); the online mean carries the rate noise "
+        "over 5 s (0.05 °/s/√Hz / √5 s ≈ 0.02 °/s) and the warm-up drift after it. The rows `gyro, static offline` "
+        "and `gyro, static online` above compare them over the seeds.\n\n"
+        "## Alignment (thesis §3.1)\n\n" + alignment_md(*align, res)
         + "\n## Every experiment, per axis (co-simulation)\n\n" + table_md(rows)
-        + "\n## Figures\n\nEach figure: the signal and the truth per axis (left), and where the 10° motion hides it "
-        "the error against truth (right; on rates with its 3 s moving mean, what dynamic compensation 1 removes). "
-        "The thesis plots against sample number and in rad/s; these are in s, °/s and °.\n\n" + figs + "\n")
+        + "\n## Figures\n\nEach figure: the literal run's signal and the truth per axis (left), and where the 10° "
+        "motion hides it the error against truth (right; on rates with its 3 s moving mean, what dynamic "
+        "compensation 1 removes). The thesis plots against sample number and in rad/s; these are in s, °/s and °. "
+        "Quotes are translated from the thesis's Chinese; “…” marks words left out.\n\n" + figures_md(res))
 
 
-def render(res: dict, table: dict, seeds) -> dict:
+def plot_alignment(fit: alignment.Fit, acc: list[dict]) -> bytes:
+    """The alignment figure: estimated against true M and ε (± 2 SE), and the accuracy against amplitude and
+    run length with the 1/(A·√T) line through the longest, largest run."""
+    K = alignment.true_K()
+    M, eps = K / np.diag(K)[:, None] - np.eye(3), np.diag(K) - 1.0
+    off = [(i, j) for i in range(3) for j in range(3) if i != j]
+    fig, axs = plt.subplots(1, 3, figsize=(14, 4.2))
+    names = [f"ε_{AXES[j]}" for j in range(3)] + [f"M_{AXES[i]}{AXES[j]}" for i, j in off]
+    true = list(eps) + [M[i, j] for i, j in off]
+    est = list(fit.scale_error) + [fit.misalignment[i, j] for i, j in off]
+    se = list(np.diag(fit.K_se)) + [fit.misalignment_se[i, j] for i, j in off]
+    x = np.arange(len(names))
+    axs[0].bar(x - 0.2, true, 0.4, label="Gyro's true value")
+    axs[0].errorbar(x + 0.2, est, yerr=2 * np.array(se), fmt="o", color="C1", label="estimated ± 2 SE")
+    axs[0].set_xticks(x, names, rotation=45, fontsize=8)
+    axs[0].set_title(f"alignment fit, gyro seed {alignment.SEED}", fontsize=9)
+    axs[0].legend(fontsize=8)
+    ref = next(a for a in acc if a["amplitude_deg"] == max(b["amplitude_deg"] for b in acc)
+               and a["stop_time"] == max(b["stop_time"] for b in acc))
+    for ax, key, other in ((axs[1], "amplitude_deg", "stop_time"), (axs[2], "stop_time", "amplitude_deg")):
+        rows = sorted((a for a in acc if a[other] == ref[other]), key=lambda a: a[key])
+        v = np.array([a[key] for a in rows])
+        for c, (err, sek, label) in enumerate((("misalignment_rms", "misalignment_se", "M̂"),
+                                               ("scale_rms", "scale_se", "ε̂"))):
+            ax.loglog(v, [a[err] for a in rows], "o-", color=f"C{c}", label=f"RMS error of {label}")
+            ax.loglog(v, [a[sek] for a in rows], "x:", color=f"C{c}", label=f"mean SE of {label}")
+        expo = 1.0 if key == "amplitude_deg" else 0.5
+        ax.loglog(v, ref["misalignment_se"] * (v / ref[key]) ** -expo, "k--", lw=0.8,
+                  label=f"∝ {'1/amplitude' if expo == 1.0 else '1/√run length'}")
+        ax.set_xlabel("sine amplitude (°)" if key == "amplitude_deg" else "run length (s)")
+        ax.set_title(f"at {ref[other]:g} {'s' if other == 'stop_time' else '°'}, gyro seeds 1–3", fontsize=9)
+        ax.legend(fontsize=7)
+    return png(fig, "Gyro alignment (§3.1): least squares on roll, pitch and yaw sines", dpi=100)
+
+
+def render(res: dict, table: dict, seeds, align: tuple) -> dict:
     """file name -> bytes of everything results/ holds."""
     rows = summary_rows(res)
     files = {figure_file(f): plot(f, res[name]) for f, (name, _, _) in FIGURES.items()}
+    files["alignment.png"] = plot_alignment(*align)
     files["summary.md"] = ("## Estimators on the pitch sine (co-simulation, default seeds)\n\n" + comparison_md(
         comparison(res)) + f"\n## Over {len(seeds)} seeds (chain), mean ± SD\n\n" + seed_md(table)
         + "\n## Every experiment (co-simulation)\n\n" + table_md(rows)).encode()
     files["summary.csv"] = table_csv(rows).encode()
-    files["README.md"] = readme(res, rows, table, seeds).encode()
+    files["README.md"] = readme(res, rows, table, seeds, align).encode()
     return files
 
 
@@ -475,10 +681,15 @@ def write_all(out_dir: Path, files: dict) -> list[Path]:
     return [path for _, path in tmps]
 
 
+def alignment_study() -> tuple:
+    """(the committed alignment's fit, its accuracy against amplitude and run length), on the chain."""
+    return alignment.fit(alignment.records()), alignment.accuracy()
+
+
 def make_all(out_dir: Path = RESULTS, stop_time: float | None = None, master_name: str = "gauss-seidel",
              results: dict | None = None, seeds=SEEDS) -> list[Path]:
     """Rerun every experiment through the co-simulation and the estimators over ``seeds`` on the
     chain, then write results/ (nothing is written if any step fails)."""
     res = results or run_all(stop_time, master_name)
     table = seed_table(seeds, stop_time)
-    return write_all(out_dir, render(res, table, seeds))
+    return write_all(out_dir, render(res, table, seeds, alignment_study()))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from gyroalign import chain, experiments, figures, scoring, ssp_build
+from gyroalign import alignment, chain, experiments, figures, scoring, ssp_build
 
 
 def test_every_thesis_figure_4_1_to_4_13_has_an_experiment_and_a_plot():
@@ -21,15 +21,27 @@ def test_experiment_parameters_are_valid_core_parameters(name):
     cores = chain.build(e.params)  # ParameterError / KeyError on a bad name or value
     for comp, values in e.params.items():
         for k, v in values.items():
-            assert cores[comp].p[k] == v, (comp, k)
+            assert np.array_equal(cores[comp].p[k], v), (comp, k)
         assert ssp_build.scalar_parameters(comp, values)  # and they map to FMU scalar names
 
 
 def test_the_stages_switch_the_compensations_in_the_thesis_order():
     c = {n: experiments.get(n).params["compensator"] for n in experiments.EXPERIMENTS}
-    assert c["pitch_nostatic"]["static_mode"] == "off" and c["pitch_static"]["static_mode"] == "online"
+    assert c["pitch_nostatic"]["static_mode"] == "off" and c["pitch_static"]["static_mode"] == "offline"
     assert not c["pitch_static"].get("dyn1") and c["pitch_dyn1"]["dyn1"] and not c["pitch_dyn1"].get("dyn2")
     assert c["pitch_dyn2"]["dyn1"] and c["pitch_dyn2"]["dyn2"]
+
+
+def test_the_chapter_4_experiments_run_the_thesis_choices():
+    """Aligned as §3.1 (the mounting correction), offline static compensation, every dynamic window, FK of the
+    commanded joints; the alignment runs see the raw, uncorrected gyro."""
+    for n in figures.CHAPTER4:
+        p = experiments.get(n).params
+        assert np.array_equal(p["compensator"]["align_matrix"], experiments.MOUNTED["align_matrix"]), n
+        assert p["platform"]["fk_source"] == "command", n
+        assert p["compensator"].get("dyn_skip", 0) == 0 and p["compensator"]["static_mode"] in ("off", "offline"), n
+    for n, _ in alignment.RUNS:
+        assert "align_matrix" not in experiments.get(n).params["compensator"]
 
 
 def test_unknown_experiment_names_the_known_ones():

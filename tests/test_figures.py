@@ -82,23 +82,33 @@ def test_rest_raw_turns_the_low_pass_off_so_fig_4_2_is_a_co_simulation_signal(ss
             assert f"{field}[1]" in r.dtype.names, (fig, field)
 
 
-def test_every_compared_estimator_runs_on_a_known_run_and_variants_change_one_parameter():
+def test_every_compared_estimator_runs_on_a_known_run_and_variants_set_their_overrides():
     for label, (run, field) in figures.ESTIMATORS.items():
         assert run in figures.RUNS and field in (figures.GYRO, figures.FK, figures.EKF), label
-    for run, (exp, extra) in figures.VARIANTS.items():
-        assert run.startswith(exp) and extra
+    for run, (exp, overrides) in figures.VARIANTS.items():
+        assert run.startswith(exp) and overrides
         p = figures.chain_params(run, (7, 8))
         chain.build(p)  # valid parameters
-        for name, value in extra.items():
-            comp, _, var = name.partition(".")
-            assert p[comp][var] == value != experiments.get(exp).params.get(comp, {}).get(var), (run, name)
+        changed = False
+        for comp, values in overrides.items():
+            for var, value in values.items():
+                assert np.array_equal(p[comp][var], value), (run, comp, var)
+                base = experiments.get(exp).params.get(comp, {}).get(var)
+                changed |= base is None or not np.array_equal(base, value)
+        assert changed, run
         assert p["gyro"]["seed"] == 7 and p["platform"]["seed"] == 8
+
+
+def test_a_claim_of_several_parts_holds_only_if_every_part_holds():
+    assert figures._halves(("(a)", True), ("(b)", True)) is True
+    assert figures._halves(("(a)", True), ("(b)", False)) == "partly: (a) only"
+    assert figures._halves(("(a)", False), ("(b)", False)) is False
 
 
 @pytest.mark.parametrize("run", list(figures.VARIANTS))
 def test_a_co_simulated_variant_equals_the_chain_with_the_same_parameters(ssp_dir, run):
     exp, extra = figures.RUNS[run]
-    cosim = master.simulate(ssp_dir / f"{exp}.ssp", stop_time=6.0, parameters=extra, progress=False)
+    cosim = master.simulate(ssp_dir / f"{exp}.ssp", stop_time=6.0, parameters=figures.flat(extra), progress=False)
     ref = chain.run_chain(figures.chain_params(run, (1, 0)), 6.0)  # the experiments' default seeds
     for f in (figures.GYRO, figures.EKF, figures.FK):
         assert np.array_equal(figures.vec(cosim, f), figures.vec(ref, f)), (run, f)
@@ -107,7 +117,7 @@ def test_a_co_simulated_variant_equals_the_chain_with_the_same_parameters(ssp_di
 def test_rerun_of_compensator_and_ekf_equals_run_chain_bit_for_bit():
     stop = 11.0  # the rise at 5 s, then two dynamic windows
     base = chain.run_chain(figures.chain_params("pitch_sin", (2, 1)), stop)
-    for run in ("pitch_sin", "pitch_dyn2_means", "pitch_sin_ratio", "pitch_sin_full", "pitch_static"):
+    for run in ("pitch_sin", "pitch_sin_means", "pitch_sin_ratio", "pitch_sin_full", "pitch_static"):
         p = figures.chain_params(run, (2, 1))
         ref, got = chain.run_chain(p, stop), chain.rerun(base, p)
         assert got.dtype == ref.dtype
@@ -142,15 +152,9 @@ def test_figures_command_writes_nothing_when_a_run_or_a_figure_fails(tmp_path, m
     monkeypatch.setattr(figures, "run_all", boom if fail == "simulation" else lambda *a, **k: {n: rec for n in
                                                                                             figures.RUNS})
     monkeypatch.setattr(figures, "seed_table", boom if fail == "seeds" else lambda *a, **k: {})
+    monkeypatch.setattr(figures, "alignment_study", lambda: (None, None))
     if fail == "plot":
         monkeypatch.setattr(figures, "plot", boom)
     with pytest.raises(master.SimulationError, match="injected"):
         figures.make_all(tmp_path)
     assert [p.name for p in tmp_path.iterdir()] == ["README.md"] and (tmp_path / "README.md").read_text() == "old"
-
-
-def test_axes_better_names_the_axes_where_the_estimate_beats_every_other():
-    fk, gyro = np.array([0.04, 0.10, 0.01]), np.array([2.0, 0.4, 1.0])
-    assert figures._axes_better(np.array([0.03, 0.05, 0.005]), fk, gyro) is True
-    assert figures._axes_better(np.array([0.05, 0.05, 0.05]), fk, gyro) == "partly: pitch only"
-    assert figures._axes_better(np.array([3.0, 3.0, 3.0]), fk, gyro) is False

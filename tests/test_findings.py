@@ -42,9 +42,17 @@ RUNS = {  # name -> (experiment, compensator overrides)
 }
 
 
+# the chain as we run it (results/README.md "improved" choices, without the alignment): static
+# compensation online where the experiment compensates, the start windows skipped, FK of the encoders;
+# the literal runs' verdicts are gyroalign/figures.py's
+OURS = {"compensator": {"dyn_skip": 2, "align_matrix": np.eye(3)}, "platform": {"fk_source": "encoders"}}
+
+
 def run(name: str, seeds) -> np.ndarray:
     exp, over = RUNS[name]
-    return chain.run_chain(experiments.with_seeds(exp, seeds, {"compensator": over}), STOP)
+    static = experiments.get(exp).params["compensator"]["static_mode"]
+    comp = {**OURS["compensator"], "static_mode": "online" if static == "offline" else static, **over}
+    return chain.run_chain(experiments.with_seeds(exp, seeds, {**OURS, "compensator": comp}), STOP)
 
 
 score, vec = scoring.score, scoring.vec

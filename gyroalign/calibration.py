@@ -1,0 +1,66 @@
+"""Calibration parameter sets: the .ssv files ``gyroalign calibrate`` and ``gyroalign align`` write,
+the experiments read and ``master.simulate(ssv=...)`` binds (hierarchical names
+``<component>.<variable>[i]``, SSP 1.0 ParameterSet)."""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from gyroalign_components.common import ports as _ports
+
+from . import system
+from .files import atomic_write
+
+DIR = Path(__file__).resolve().parent.parent / "ssp" / "calibration"
+STATIC = DIR / "static_offline.ssv"  # compensator.bias_offline: the offline static calibration
+MOUNTING = DIR / "alignment_mounting.ssv"  # compensator.align_matrix = (I + M̂)⁻¹: the mounting corrected
+FULL = DIR / "alignment_full.ssv"  # compensator.align_matrix = K̂⁻¹: mounting and scale factors
+NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+
+def write(path: Path, params: dict, description: str) -> Path:
+    """Write {component: {parameter: value}} as one ParameterSet with hierarchical names."""
+    from .ssp_build import _value, scalar_parameters
+
+    ET.register_namespace("ssv", NS)
+    root = ET.Element(f"{{{NS}}}ParameterSet", {"version": "1.0", "name": Path(path).stem,
+                                                 "generationTool": "gyroalign.calibration",
+                                                 "description": description})
+    group = ET.SubElement(root, f"{{{NS}}}Parameters")
+    for comp, values in params.items():
+        for p, name, v in scalar_parameters(comp, values):
+            tag, attrs = _value(p, v)
+            ET.SubElement(ET.SubElement(group, f"{{{NS}}}Parameter", {"name": f"{comp}.{name}"}),
+                          f"{{{NS}}}{tag}", attrs)
+    ET.indent(root, space="  ")
+    atomic_write(Path(path), '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+                 + "\n")
+    return Path(path)
+
+
+def read(path: Path) -> dict:
+    """{component: {parameter: value}} of a ParameterSet ``write`` wrote (vectors and matrices in the
+    port's shape). FileNotFoundError names the command that writes it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing; `python -m gyroalign calibrate` writes {STATIC.name}, "
+                                f"`python -m gyroalign align` writes {MOUNTING.name} and {FULL.name}")
+    flat: dict = {}
+    for par in ET.parse(path).getroot().iter(f"{{{NS}}}Parameter"):
+        comp, _, scalar = par.get("name").partition(".")
+        (elem,) = list(par)
+        tag, text = elem.tag.split("}")[1], elem.get("value")
+        value = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true", "String": str}[tag](text)
+        flat.setdefault(comp, {})[scalar] = value
+    out = {}
+    for comp, scalars in flat.items():
+        for p in _ports.of(system.core_class(comp).PORTS, "parameter"):
+            names = p.scalar_names()
+            if names[0] in scalars:
+                values = [scalars.pop(n) for n in names]
+                out.setdefault(comp, {})[p.name] = np.array(values).reshape(p.shape) if p.shape else values[0]
+        if scalars:
+            raise ValueError(f"{path}: unknown parameter {comp}.{next(iter(scalars))}")
+    return out
