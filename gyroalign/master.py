@@ -28,6 +28,7 @@ import csv
 import ctypes
 import difflib
 import io
+import math
 import os
 import sys
 import tempfile
@@ -417,9 +418,10 @@ class System:
             if not known:
                 raise SimulationError(f"{self.ssp}: not a known experiment; give stop_time")
             stop_time = experiments.get(known[0]).stop_time
-        if not stop_time >= 0:
-            raise SimulationError(f"stop_time={stop_time!r}: must be >= 0")
+        if not (math.isfinite(stop_time) and stop_time >= 0):
+            raise SimulationError(f"stop_time={stop_time!r}: must be finite and >= 0")
         plan = _plan(instances, self.feeds, record)
+        _check_memory(int(round(stop_time / dt)) + 1, len(plan["fields"]), stop_time)
         try:
             for inst in instances:
                 try:
@@ -440,6 +442,23 @@ class System:
         if output is not None:
             write_csv(result, plan["units"], output)
         return result
+
+
+MEMORY_SHARE = 0.5  # a run may hold at most this share of the machine's memory in its result
+
+
+def _check_memory(rows: int, fields: int, stop_time: float) -> None:
+    """Refuse a run whose result (rows × fields float64, and as much again for the buffers it is
+    recorded in) would not fit in MEMORY_SHARE of the physical memory, with the numbers."""
+    need = 2 * rows * fields * 8
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > MEMORY_SHARE * have:
+        raise SimulationError(f"stop_time={stop_time!r}: {rows} rows × {fields} signals need "
+                              f"{need / 2**30:.3g} GiB, more than {MEMORY_SHARE:.0%} of this machine's "
+                              f"{have / 2**30:.3g} GiB; record fewer signals (record=…) or run shorter pieces")
 
 
 def _plan(instances: list[_Instance], feeds: dict, record) -> dict:
