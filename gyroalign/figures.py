@@ -77,12 +77,19 @@ def merged(*overrides: dict) -> dict:
     return out
 
 
+def improved(experiment: str) -> dict:
+    """Every improved choice for a chapter-4 experiment; static compensation goes online only where the
+    experiment compensates (offline), the runs without static compensation keep it off."""
+    static = experiments.get(experiment).params["compensator"]["static_mode"]
+    return merged(*(o for k, o in IMPROVED.items() if k != "online" or static == "offline"))
+
+
 CHAPTER4 = ("rest_raw", "rest_filtered", "pitch_nostatic", "pitch_static", "pitch_dyn1", "pitch_dyn2", "pitch_sin",
             "multisine")
 # run -> (experiment, overrides): the experiments, and the variants on the same seeds: every chapter-4
 # run with all the improved choices (<experiment>_improved), single choices, the estimator variants
 VARIANTS = {
-    **{f"{e}_improved": (e, merged(*IMPROVED.values())) for e in CHAPTER4},
+    **{f"{e}_improved": (e, improved(e)) for e in CHAPTER4},
     "pitch_static_online": ("pitch_static", IMPROVED["online"]),
     "pitch_static_unaligned": ("pitch_static", UNALIGNED),
     "pitch_static_full_alignment": ("pitch_static", IMPROVED["full_alignment"]),

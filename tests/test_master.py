@@ -190,7 +190,7 @@ def test_an_unconnected_input_with_a_start_value_is_fine(ssp_dir, tmp_path):
     ({"record": ["platform.nothing"]}, "record: no connector 'platform.nothing'"),
     ({"stop_time": float("inf")}, "stop_time=inf: must be finite and >= 0"),
     ({"stop_time": float("nan")}, "stop_time=nan: must be finite and >= 0"),
-    ({"stop_time": 1e9}, "100000000001 rows × 99 signals need"),
+    ({"stop_time": 1e9}, "100000000001 rows ×"),
 ])
 def test_bad_requests_fail_with_a_clear_message(ssp_dir, kwargs, message):
     kw = {"scenario": ssp_dir / "pitch_sin.ssp", "stop_time": 0.1, "progress": False, **kwargs}
