@@ -30,7 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from gyroalign import batch, master, ssp_build
+from gyroalign import batch, build, master
 
 SECTION = "## Batch simulations (benchmarks/bench_batch.py)"
 
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     buf = io.StringIO()
     with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(Tee(sys.stdout, buf)):
-        ssp = ssp_build.build_system(Path(tmp)) / "pitch_sin.ssp"
+        ssp = build.build_system(Path(tmp)) / "pitch_sin.ssp"
         print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, {load()}")
         overhead(ssp, args.stop_time, 2 * args.repeat)
         print(f"  {load()}")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyroalign import chain, experiments, master, ssp_build
+from gyroalign import build, chain, experiments, master
 
 
 def main(argv=None) -> int:
@@ -25,7 +25,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     exp = experiments.get("pitch_sin")
     with tempfile.TemporaryDirectory() as tmp:
-        ssp = ssp_build.build_system(Path(tmp)) / "pitch_sin.ssp"
+        ssp = build.build_system(Path(tmp)) / "pitch_sin.ssp"
         t_co, t_ch = [], []  # (wall, cpu) per run
         for _ in range(args.repeat):
             a, b = time.perf_counter(), time.process_time()

@@ -10,10 +10,10 @@ import numpy as np
 
 from gyroalign_components.common import ports as _ports
 
-from . import system
+from . import paths, system
 from .files import atomic_write
 
-DIR = Path(__file__).resolve().parent.parent / "ssp" / "calibration"
+DIR = paths.calibrations_dir()  # shipped with the package
 STATIC = DIR / "static_offline.ssv"  # compensator.bias_offline: the offline static calibration
 MOUNTING = DIR / "alignment_mounting.ssv"  # compensator.align_matrix = (I + M̂)⁻¹: the mounting corrected
 FULL = DIR / "alignment_full.ssv"  # compensator.align_matrix = K̂⁻¹: mounting and scale factors

@@ -10,7 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
-BUILD_FMUS = Path(__file__).resolve().parent.parent / "build" / "fmus"
+from . import paths
+
+BUILD_FMUS = paths.build_dir() / "fmus"
 
 
 def cmd_validate(sub) -> None:
@@ -148,7 +150,7 @@ def cmd_sweep(sub) -> None:
 def cmd_figures(sub) -> None:
     """figures: rerun every chapter-4 experiment through the co-simulation, write results/."""
     p = sub.add_parser("figures", help="rerun the chapter-4 experiments, write figures and summary to results/")
-    p.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "results",
+    p.add_argument("--out", type=Path, default=paths.results_dir(),
                    help="output folder (default: the repository's results/)")
 
     def run(args) -> int:
@@ -170,14 +172,15 @@ def cmd_main(sub) -> None:
     p = sub.add_parser("main", help="build FMUs + SSPs, co-simulate the default scenario, write results and plots")
 
     def run(args) -> int:
-        from . import experiments, figures, files, master, ssp_build
+        from . import build, experiments, figures, files, master
 
-        root = Path(__file__).resolve().parent.parent
-        ssp_build.build_system(root / "build")
+        ssp = build.build_system(paths.build_dir())
         name = experiments.DEFAULT
-        r = master.simulate(name, output=root / "results" / f"{name}.csv")
+        results = paths.results_dir()
+        results.mkdir(exist_ok=True)
+        r = master.simulate(ssp / f"{name}.ssp", output=results / f"{name}.csv")
         fig = next(f for f, (e, _, _) in figures.FIGURES.items() if e == name)
-        files.atomic_write(root / "results" / figures.figure_file(fig), figures.plot(fig, r))
+        files.atomic_write(results / figures.figure_file(fig), figures.plot(fig, r))
         print(figures.table_md(figures.summary_rows({name: r})))
         print(f"wrote results/{name}.csv and results/{figures.figure_file(fig)}; `python -m gyroalign figures` for all")
         return 0
@@ -253,7 +256,31 @@ def cmd_faults(sub) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate, cmd_align, cmd_faults]
+def cmd_build(sub) -> None:
+    """build: the FMUs and the SSP archives (what ``python build_fmus.py`` does)."""
+    from . import build
+
+    p = sub.add_parser("build", help="build the FMUs (build/fmus) and the SSP archives (build/ssp)")
+    build.add_arguments(p)
+    p.set_defaults(func=build.run)
+
+
+def cmd_docs(sub) -> None:
+    """docs: regenerate the generated parts of the source tree (README port tables, ssp/)."""
+    p = sub.add_parser("docs", help="regenerate the README port tables and ssp/ from the port declarations")
+
+    def run(args) -> int:
+        from . import build
+
+        for f in build.write_docs():
+            print(f"rewrote {f}")
+        return 0
+
+    p.set_defaults(func=run)
+
+
+COMMANDS = [cmd_build, cmd_docs, cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate,
+            cmd_align, cmd_faults]
 
 
 def main(argv=None) -> int:

@@ -27,13 +27,12 @@ import numpy as np  # noqa: E402
 from gyroalign_components.common.ports import AXES, EULER  # noqa: E402
 from gyroalign_components.common.rotation import wrap_angle  # noqa: E402
 
-from . import alignment, calibration, chain, experiments, master, scoring, ssp_build, system  # noqa: E402
+from . import alignment, calibration, chain, experiments, master, paths, scoring, ssp_build, system  # noqa: E402
 from .files import temp_beside  # noqa: E402
 from .progress import bar  # noqa: E402
 from .scoring import DEG, TRUTH, start_index, vec  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "results"
+RESULTS = paths.results_dir()  # ./results
 GYRO, FK, EKF = "compensator.att_gyro", "platform.att_fk", "fuzzy_ekf.att_est"
 WINDOW = 300  # samples: one 3 s period, the moving mean drawn on rate errors (what dyn 1 removes)
 
@@ -101,6 +100,8 @@ VARIANTS = {
     "pitch_sin_full": ("pitch_sin", {"fuzzy_ekf": {"mode": "full"}}),
     "pitch_sin_means": ("pitch_sin", IMPROVED["window_means"]),
     "multisine_static": ("multisine", {"compensator": {"dyn1": False, "dyn2": False}}),
+    "multisine_static_improved": ("multisine", merged(improved("multisine"), {"compensator": {"dyn1": False,
+                                                                                           "dyn2": False}})),
 }
 RUNS = {**{n: (n, {}) for n in CHAPTER4}, **VARIANTS}
 
@@ -337,8 +338,8 @@ CLAIMS = {
     "multisine": ("(not in the thesis) dynamic compensation assumes periodic zero-mean motion; on other motion "
                   "it removes real signal", "SPEC §4", "—"),
 }
-IMPROVED_TEXT = ("static compensation online (this run's rest mean), the alignment K̂⁻¹ (scale factors too), "
-                 "dyn_skip 2, the dyn-2 slope from window means, FK of the encoders")
+IMPROVED_TEXT = ("static compensation online (this run's rest mean) where the run compensates, the alignment "
+                 "K̂⁻¹ (scale factors too), dyn_skip 2, the dyn-2 slope from window means, FK of the encoders")
 
 
 def _checks(res: dict, sfx: str) -> dict:
@@ -360,7 +361,7 @@ def _checks(res: dict, sfx: str) -> dict:
     inc_raw, inc_filt = _increment_sd(r("rest_raw")), _increment_sd(r("rest_filtered"))
     rg, rf, re = (_rms(res, "pitch_sin" + sfx, x) for x in (GYRO, FK, EKF))
     nos_max = [a["max_deg"] for a in score(r("pitch_nostatic"), GYRO)]
-    ms, md = _norm(_rms(res, "multisine_static")), _norm(_rms(res, "multisine" + sfx))
+    ms, md = _norm(_rms(res, "multisine_static" + sfx)), _norm(_rms(res, "multisine" + sfx))
     side = [abs(dr["pitch_dyn1"][j]) / abs(dr["pitch_static"][j]) for j in (0, 2)]
     d2 = [abs(dr["pitch_dyn2"][j]) / abs(dr["pitch_dyn1"][j]) for j in (0, 2)]
     return {

@@ -32,6 +32,8 @@ valid parameters. A doStep anyway returns fmi2Discard with the same message.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import platform
@@ -53,12 +55,13 @@ from pythonfmu import __version__ as PYTHONFMU_VERSION
 
 from gyroalign_components.common.fmu_adapter import INIT_ERROR, variability
 
+from . import paths
 from .files import atomic_write, replacing
 
-COMPONENTS_DIR = Path(__file__).resolve().parent.parent / "components"
+COMPONENTS_DIR = paths.components_dir()
 GENERATION_TOOL = f"gyroalign build_fmus.py (PythonFMU {PYTHONFMU_VERSION})"
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01"}
-SHIM_DIR = Path(__file__).resolve().parent / "shim"
+SHIM_DIR = paths.shim_dir()
 SHIM_BINARIES = "binaries/linux64"
 
 # -- units ----------------------------------------------------------------------
@@ -350,22 +353,49 @@ def package_name(name: str) -> str:
     return f"gyroalign_fmu_{name}"
 
 
+def package_files(name: str, src_root: Path = COMPONENTS_DIR) -> list[tuple[str, Path]]:
+    """(folder inside the FMU's package, source file) of everything component ``name`` ships."""
+    groups = (("", [src_root / "__init__.py"]), ("common", sorted((src_root / "common").glob("*.py"))),
+              (name, sorted((src_root / name).glob("*.py"))),
+              (f"{name}/profiles", sorted((src_root / name).glob("profiles/*.csv"))))
+    return [(sub, f) for sub, files in groups for f in files]
+
+
+BUILD_RECORD = "resources/gyroalign_build.json"  # {"sources": source_hash} inside every FMU
+
+
+def source_hash(name: str, src_root: Path = COMPONENTS_DIR) -> str:
+    """SHA-256 of everything an FMU of ``name`` is built from: its package files, the slave
+    script template, this build module, the bridge sources, pythonfmu's version and the Python
+    recorded for the bridge. Equal hashes: the FMU runs the current code."""
+    h = hashlib.sha256()
+    parts = [(f"{sub}/{f.name}", f.read_bytes()) for sub, f in package_files(name, src_root)]
+    parts += [(f.name, f.read_bytes()) for f in sorted(SHIM_DIR.glob("*.[ch]"))]
+    parts += [("fmu_build.py", Path(__file__).read_bytes()), ("slave", SLAVE_SCRIPT.encode()),
+              ("pythonfmu", PYTHONFMU_VERSION.encode()), ("python", json.dumps(python_record()).encode())]
+    for label, data in parts:
+        h.update(label.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
+def recorded_hash(fmu: Path) -> str | None:
+    """The source hash an FMU was built from (None for an FMU without the record)."""
+    with zipfile.ZipFile(fmu) as z:
+        if BUILD_RECORD not in z.namelist():
+            return None
+        return json.loads(z.read(BUILD_RECORD)).get("sources")
+
+
 def stage(name: str, class_name: str, work: Path, src_root: Path = COMPONENTS_DIR, module: str = "core") -> Path:
     """Write the slave script and the FMU's private copy of the cores into ``work``;
     return the script path."""
     pkg = package_name(name)
     if work.exists():
         shutil.rmtree(work)
-    for sub, files in (("", [src_root / "__init__.py"]),
-                       ("common", sorted((src_root / "common").glob("*.py"))),
-                       (name, sorted((src_root / name).glob("*.py"))),
-                       (f"{name}/profiles", sorted((src_root / name).glob("profiles/*.csv")))):
-        if not files:
-            continue
+    for sub, f in package_files(name, src_root):
         d = work / pkg / sub
         d.mkdir(parents=True, exist_ok=True)
-        for f in files:
-            shutil.copy2(f, d / f.name)
+        shutil.copy2(f, d / f.name)
     core_class = load_core(name, class_name, src_root, module)
     script = work / f"{pkg}_slave.py"
     script.write_text(SLAVE_SCRIPT.format(cls=class_name, pkg=pkg, name=name, module=module,
@@ -414,7 +444,8 @@ def build_fmu(name: str, class_name: str, out_dir: Path, work_dir: Path, src_roo
     core_class = load_core(name, class_name, src_root)
     with zipfile.ZipFile(fmu) as z:
         xml = fix_model_description(z.read("modelDescription.xml"), core_class, describe(core_class))
-        files = {"modelDescription.xml": xml}
+        files = {"modelDescription.xml": xml,
+                 BUILD_RECORD: json.dumps({"sources": source_hash(name, src_root)}).encode()}
         root = ET.fromstring(xml)
         ident = root.find("CoSimulation").get("modelIdentifier")
         binaries = compile_bridge(ident, root.get("guid"), script.stem, work / "bridge")

@@ -48,11 +48,9 @@ from fmpy.fmi2 import (
 )
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
-from . import experiments, system
+from . import experiments, paths, system
 from .files import atomic_write
 
-ROOT = Path(__file__).resolve().parent.parent
-SSP_BUILD_DIR = ROOT / "build" / "ssp"
 MASTERS = ("gauss-seidel", "jacobi")
 TIME_GRIDS = ("uniform", "ns")
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
@@ -99,7 +97,8 @@ class _Instance:
 
 
 def resolve_scenario(scenario: str | os.PathLike) -> Path:
-    """An experiment name → build/ssp/<name>.ssp; a path → itself (must exist)."""
+    """An experiment name → ./build/ssp/<name>.ssp (``gyroalign build`` makes it); a path → itself
+    (must exist)."""
     s = str(scenario)
     if s.endswith(".ssp") or os.sep in s:
         p = Path(s)
@@ -108,9 +107,9 @@ def resolve_scenario(scenario: str | os.PathLike) -> Path:
         return p
     if s not in experiments.EXPERIMENTS:
         raise SimulationError(f"unknown scenario {s!r}; known: {', '.join(experiments.EXPERIMENTS)} (or an .ssp path)")
-    p = SSP_BUILD_DIR / f"{s}.ssp"
+    p = paths.build_dir() / "ssp" / f"{s}.ssp"
     if not p.is_file():
-        raise SimulationError(f"{p} does not exist: build it with `python build_fmus.py`")
+        raise SimulationError(f"{p} does not exist: build it with `gyroalign build` (here, or give an .ssp path)")
     return p
 
 

@@ -18,11 +18,10 @@ from pathlib import Path
 
 from gyroalign_components.common import ports as _ports
 
-from . import experiments, fmu_build, system
+from . import experiments, fmu_build, paths, system
 from .files import atomic_write, replacing
 
-ROOT = Path(__file__).resolve().parent.parent
-SSP_DIR = ROOT / "ssp"
+SSP_DIR = paths.components_dir().parent / "ssp"  # the generated, committed sources (a source checkout)
 SSD_NAME = "SystemStructure.ssd"
 SYSTEM_NAME = "gyroalign"
 
@@ -187,7 +186,7 @@ def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP_DIR) -> list[Path]:
     fmu_dir, out_dir, ssp_dir = Path(fmu_dir), Path(out_dir), Path(ssp_dir)
     for comp in system.COMPONENTS:
         if not (fmu_dir / fmu_filename(comp)).is_file():
-            raise FileNotFoundError(f"{fmu_dir / fmu_filename(comp)}: FMU missing; run python build_fmus.py")
+            raise FileNotFoundError(f"{fmu_dir / fmu_filename(comp)}: FMU missing; run gyroalign build")
     written = []
     for name in experiments.EXPERIMENTS:
         target = out_dir / f"{name}.ssp"
@@ -198,26 +197,3 @@ def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP_DIR) -> list[Path]:
                 z.write(ssp_dir / name / f"{comp}.ssv", f"resources/{comp}.ssv")
         written.append(target)
     return written
-
-
-def build_ssp(fmu_dir: Path = ROOT / "build" / "fmus", out_dir: Path = ROOT / "build" / "ssp") -> list[Path]:
-    """The hook build_fmus.py calls: regenerate ssp/ and pack every .ssp."""
-    write_ssp_sources()
-    return pack(fmu_dir, out_dir)
-
-
-def build_system(out: Path) -> Path:
-    """Build the five FMUs into ``out/fmus`` and every .ssp into ``out/ssp``, the
-    SSD/SSV sources generated into ``out/ssp_src`` (nothing in the repository is
-    touched: tests and ``main`` use this); returns ``out/ssp``."""
-    out = Path(out)
-    for name, cls in system.COMPONENTS.items():
-        fmu_build.build_fmu(name, cls, out / "fmus", out / "fmu_src")
-    write_ssp_sources(out / "ssp_src")
-    pack(out / "fmus", out / "ssp", out / "ssp_src")
-    return out / "ssp"
-
-
-if __name__ == "__main__":
-    for p in write_ssp_sources():
-        print(p.relative_to(ROOT))

@@ -36,18 +36,18 @@ import numpy as np
 
 from gyroalign_components.common.rotation import wrap_angle
 
-from . import chain, experiments, peers, scoring, ssp_build, system
+from . import build, chain, experiments, paths, peers, scoring, ssp_build, system
 from .files import atomic_write
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "results"
-WORK = ROOT / "build" / "study"
+RESULTS = paths.results_dir()  # ./results
+WORK = paths.build_dir() / "study"
 STOP, SKIP, DT = 60.0, 5.0, system.DT
 DEG = math.pi / 180.0
 TUNE_SEEDS = ((11, 10),)  # (gyro, platform): tuning only
 EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
 ORACLE_SEEDS = 1  # the oracle's search uses the first evaluation pair
 BIAS_TIME = 30.0  # s after the rise: the bias check
+RAW_BIAS = (("pitch_sin", "multisine"), 3)  # the bias check on uncompensated rates: scenarios, pairs
 
 # scenario -> MotionProfile parameters; "multisine" takes its phases from the gyro seed
 SCENARIOS = {
@@ -126,12 +126,16 @@ def score_of(r, est: np.ndarray):
 
 
 def bias_check(r) -> tuple[np.ndarray, np.ndarray]:
-    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise; true = the mean of
-    rate_comp − rate_true over ±2.5 s around it (the low-frequency error of the rate the filter sees)."""
+    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise. True: the rate-independent part
+    of the error of the rate the filter sees, e = rate_comp − rate_true ≈ b + A·ω + C·ω̇ (scale factor,
+    misalignment, lag), least squares over ±5 s around that time."""
     t, k0 = r["time"], scoring.start_index(r)
     tb = t[k0] + BIAS_TIME
-    win = np.abs(t - tb) <= 2.5
-    true = np.mean(vec(r, "compensator.rate_comp")[win] - vec(r, "platform.rate_true")[win], axis=0)
+    win = np.abs(t - tb) <= 5.0
+    w = vec(r, "platform.rate_true")
+    X = np.column_stack([np.ones(len(t)), w, np.gradient(w, t, axis=0)])[win]
+    e = (vec(r, "compensator.rate_comp") - w)[win]
+    true = np.linalg.lstsq(X, e, rcond=None)[0][0]
     return vec(r, "fuzzy_ekf.bias_est")[np.searchsorted(t, tb)], true
 
 
@@ -153,6 +157,16 @@ def scores(r, run: str, oracle_ekf: dict | None) -> dict:
     else:
         out["gyro_dyn"] = score_of(r, vec(r, "compensator.att_gyro"))
     return out
+
+
+def raw_bias(args) -> tuple:
+    """The bias check of bias_kf on rates without static compensation (the whole turn-on bias left,
+    ``bias_sigma0`` = 1 °/s), through the chain: (estimated, true) bias per axis."""
+    scenario, seeds = args
+    p = parameters(scenario, seeds, "bias_kf")
+    p["compensator"] = {"static_mode": "off"}
+    p["fuzzy_ekf"] = {**p["fuzzy_ekf"], "bias_sigma0": [1.0 * DEG] * 3}
+    return bias_check(chain.run_chain(p, STOP))
 
 
 # -- tuning and the oracle (chain) ---------------------------------------------------------------------
@@ -298,7 +312,7 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
     t0 = time.perf_counter()
     cache = WORK / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    ssp = ssp_build.build_system(WORK / "system") / f"{experiments.DEFAULT}.ssp"
+    ssp = build.build_system(WORK / "system") / f"{experiments.DEFAULT}.ssp"
     log(f"system built in {time.perf_counter() - t0:.0f} s")
     with ProcessPoolExecutor(workers) as pool:
         todo = [s for s in scenarios if not (cache / f"oracle_{s}.pickle").exists()]
@@ -313,7 +327,14 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
             _cached(cache, s, seed, run).write_bytes(pickle.dumps(result))
             if n % 10 == 0 or n == len(tasks):
                 log(f"{n}/{len(tasks)} co-simulations, {time.perf_counter() - t0:.0f} s")
+        jobs = [(s, sd) for s in RAW_BIAS[0] for sd in seeds[:RAW_BIAS[1]] if not _raw_bias_file(cache, s, sd).exists()]
+        for job, result in zip(jobs, pool.map(raw_bias, jobs)):
+            _raw_bias_file(cache, *job).write_bytes(pickle.dumps(result))
     return collect(seeds, scenarios)
+
+
+def _raw_bias_file(cache: Path, scenario: str, seeds) -> Path:
+    return cache / f"rawbias_{scenario}_{seeds[0]}_{seeds[1]}.pickle"
 
 
 def _cached(cache: Path, scenario: str, seeds, run: str) -> Path:
@@ -336,6 +357,7 @@ def collect(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS)) -> dict:
                     raw["bias"][key] = bias
                 if series is not None:
                     raw["series"] = series
+    raw["raw_bias"] = [pickle.loads(f.read_bytes()) for f in sorted(cache.glob("rawbias_*.pickle"))]
     return raw
 
 
@@ -402,6 +424,13 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
                  + (f"; their error median {np.median(errs):.0%}, max {errs.max():.0%}" if errs.size else "")
                  + f"; |estimate − true| over all axes: median {np.median(all_err):.0f} °/h, "
                    f"95th percentile {np.percentile(all_err, 95):.0f} °/h"))
+    if raw.get("raw_bias"):
+        rel = np.array([abs(e[i] - t[i]) / abs(t[i]) for e, t in raw["raw_bias"] for i in range(3)
+                        if abs(t[i]) > 3 * bi])
+        rows.append((f"the same without static compensation ({', '.join(RAW_BIAS[0])}, {RAW_BIAS[1]} pairs, chain; "
+                     "bias_sigma0 = 1 °/s)", bool(rel.size) and bool(np.all(rel <= 0.1)),
+                     f"{rel.size} of {3 * len(raw['raw_bias'])} axes have |bias| > 3B; error median "
+                     f"{np.median(rel):.1%}, max {rel.max():.1%}" if rel.size else "no axis above 3B"))
     return rows
 
 
@@ -411,17 +440,21 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     n = len(raw["seeds"])
     peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
     L = ["# Attitude estimators over nine motions (issue 12)", "",
-         f"`python -m gyroalign.study` ({raw['wall'] / 60:.0f} min wall on this 2-core machine): {n} evaluation seed "
-         f"pairs (gyro, platform) = {tuple(raw['seeds'][0])} … {tuple(raw['seeds'][-1])} per scenario, every run "
-         f"co-simulated through the five FMUs of the SSP system ({STOP:.0f} s, 10 ms, Gauss-Seidel). Scored as "
-         f"gyroalign/scoring.py from the rise of `running` + {SKIP:.0f} s: RMS and max |error| per axis (°), mean "
-         "over seeds ± the 95 % t interval; norm = ‖mean RMS‖.", "",
-         f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) come from `python -m gyroalign.study "
-         f"--tune` on the tuning seed pairs {TUNE_SEEDS} only. The oracle (bias_kf, fixed Q/R) is searched per "
-         f"scenario against the truth on the first {ORACLE_SEEDS} evaluation pairs through the chain, then "
-         "co-simulated like the rest. FK, the gyro-only stages and the peers are computed on the signals of the "
-         "co-simulated static-compensation run (the peers are benchmark code, gyroalign/peers.py, not FMUs); the "
-         "thesis's estimators run on dynamic compensation 1+2 over one motion period on the motion's axis.", "",
+         f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
+         f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
+         "through the five FMUs of the SSP system (Gauss-Seidel): the static-compensation chain with the "
+         "estimator FMU as `bias_kf`, and the thesis's chain (dynamic compensation 1+2 over one motion period on "
+         "the motion's axis) with its fuzzy EKF. The other settings of the estimator (adaptive_bias_kf, the oracle, "
+         "the fixed and ratio weightings) re-step its core, which equals the FMU bit for bit (`gyroalign validate`), "
+         "on the co-simulated signals of the same run; FK, the gyro-only stages and the peers (benchmark code, "
+         "gyroalign/peers.py, never in an FMU) are computed on those signals too. Scored as gyroalign/scoring.py "
+         f"from the rise of `running` + {SKIP:.0f} s: RMS and max |error| per axis (°), mean over the seed pairs ± "
+         "the 95 % t interval; norm = ‖mean RMS‖.", "",
+         f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) from `python -m gyroalign.study --tune` "
+         f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (cost per axis: Σ over the "
+         f"scenarios of RMS/RMS_FK). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw) is "
+         f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
+         "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
          "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
     for e in ests:

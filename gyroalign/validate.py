@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import chain, experiments, ssp_build, system
+from . import chain, experiments, paths, ssp_build, system
 from .files import atomic_write, replacing
 
-COMPONENTS_DIR = Path(__file__).resolve().parent.parent / "components"
+COMPONENTS_DIR = paths.components_dir()
 REFERENCE_STOP_TIME = 10.0  # s
 REFERENCE_EXPERIMENT = "pitch_sin"
 
@@ -210,19 +210,31 @@ def differences(names, ref_time, expected: np.ndarray, actual: np.ndarray) -> li
     return out
 
 
+def ensure_current(fmu: Path, name: str, report=print) -> Path:
+    """Build ``fmu`` for component ``name`` if it is missing or was built from other sources than
+    the current ones (fmu_build.source_hash), saying so; the FMU that runs the current code."""
+    import tempfile
+
+    from . import fmu_build
+
+    if fmu.exists() and fmu_build.recorded_hash(fmu) == fmu_build.source_hash(name):
+        return fmu
+    report(f"{name}: {fmu} {'is stale (built from other sources)' if fmu.exists() else 'not found'}: building it")
+    with tempfile.TemporaryDirectory() as work:
+        return fmu_build.build_fmu(name, system.COMPONENTS[name], fmu.parent, Path(work))
+
+
 def validate(fmu_dir: Path, names=None, report=print) -> dict[str, list[str]]:
-    """Rerun every FMU against its reference CSV; component -> list of differences."""
+    """Rerun every FMU (rebuilt first if stale) against its reference CSV; component -> list of
+    differences."""
     result = {}
     for name in names or system.COMPONENTS:
         cls = system.core_class(name)
         ref = read_reference(reference_path(name), cls)
         dt = float(ref.time[1] - ref.time[0]) if len(ref.time) > 1 else system.DT
-        fmu = Path(fmu_dir) / f"{system.COMPONENTS[name]}.fmu"
-        if not fmu.exists():
-            result[name] = [f"{fmu} not found (run python build_fmus.py)"]
-        else:
-            y = run_fmu(fmu, cls, ref.u, dt, scalar_params(name, reference_params(name)))
-            result[name] = differences(ref.output_names, ref.time, ref.y, y)
+        fmu = ensure_current(Path(fmu_dir) / f"{system.COMPONENTS[name]}.fmu", name, report)
+        y = run_fmu(fmu, cls, ref.u, dt, scalar_params(name, reference_params(name)))
+        result[name] = differences(ref.output_names, ref.time, ref.y, y)
         report(f"{name}: " + ("OK, bit-identical to reference" if not result[name] else "DIFFERS"))
         for line in result[name]:
             report(f"  {line}")

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from gyroalign import batch, cli, master, ssp_build
+from gyroalign import batch, build, cli, master
 
 T = 6.0  # s: 1 s of scored motion after the 5 s rest
 SCORES = [f"{e}.{s}.{a}" for e in batch.ESTIMATES for s in batch.STATS for a in ("roll", "pitch", "yaw")]
@@ -15,7 +15,7 @@ SCORES = [f"{e}.{s}.{a}" for e in batch.ESTIMATES for s in batch.STATS for a in 
 
 @pytest.fixture(scope="module")
 def pitch(tmp_path_factory):
-    return ssp_build.build_system(tmp_path_factory.mktemp("build")) / "pitch_sin.ssp"
+    return build.build_system(tmp_path_factory.mktemp("build")) / "pitch_sin.ssp"
 
 
 @pytest.fixture(scope="module")

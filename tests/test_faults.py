@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import pytest
 
-import build_fmus
-from gyroalign import faults, system
+from gyroalign import build, faults, system
 
 
 @pytest.fixture(scope="module")
 def rows(tmp_path_factory):
     out = tmp_path_factory.mktemp("build")
-    build_fmus.build_all(out, readme=False)
+    build.build_fmus(out)
     return faults.run(out / "fmus")
 
 

@@ -3,14 +3,14 @@ and the atomic write of the `figures` command."""
 import numpy as np
 import pytest
 
-from gyroalign import chain, experiments, figures, master, scoring, ssp_build, system
+from gyroalign import build, chain, experiments, figures, master, scoring, system
 
 DT = system.DT
 
 
 @pytest.fixture(scope="module")
 def ssp_dir(tmp_path_factory):
-    return ssp_build.build_system(tmp_path_factory.mktemp("build"))  # FMUs of the cores as they are now
+    return build.build_system(tmp_path_factory.mktemp("build"))  # FMUs of the cores as they are now
 
 
 def record(n: int, k0: int, fields: dict) -> np.ndarray:

@@ -15,8 +15,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-import build_fmus
-from gyroalign import fmu_build, system, validate
+from gyroalign import build, fmu_build, system, validate
 from gyroalign.validate import FmuRunner, run_core, run_fmu
 
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
@@ -27,7 +26,7 @@ DT = system.DT
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("build")
-    paths = build_fmus.build_all(out, readme=False)
+    paths = build.build_fmus(out)
     return {n: p for n, p in zip(NAMES, paths)}
 
 
@@ -224,7 +223,7 @@ def test_readme_port_table_is_generated_from_ports(name):
         assert f"| {p.causality} |" in row and (p.type != "Real" or f"| {p.unit} |" in row)
     readme = fmu_build.COMPONENTS_DIR / name / "README.md"
     if readme.exists() and fmu_build.MARK_BEGIN in readme.read_text():
-        assert table in readme.read_text(), "README port table is stale: run python build_fmus.py"
+        assert table in readme.read_text(), "README port table is stale: run gyroalign docs"
 
 
 @pytest.mark.parametrize("name", NAMES)

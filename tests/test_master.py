@@ -7,14 +7,14 @@ import zipfile
 import numpy as np
 import pytest
 
-from gyroalign import chain, experiments, master, ssp_build, system
+from gyroalign import build, chain, experiments, master, system
 
 T_AGREE = 15.0  # s: rest (5 s), smooth start, four 3-s windows of dynamic compensation
 
 
 @pytest.fixture(scope="module")
 def ssp_dir(tmp_path_factory):
-    return ssp_build.build_system(tmp_path_factory.mktemp("build"))
+    return build.build_system(tmp_path_factory.mktemp("build"))
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pytest
 import xmlschema
 from fmpy import read_model_description
 
-from gyroalign import calibration, experiments, ssp_build, system
+from gyroalign import build, calibration, experiments, ssp_build, system
 
 SCHEMA = Path(fmpy.__file__).parent / "ssp" / "schema"
 
@@ -15,22 +15,20 @@ SCHEMA = Path(fmpy.__file__).parent / "ssp" / "schema"
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("build")
-    ssp_build.build_system(out)
+    build.build_system(out)
     return out / "fmus"
 
 
 def test_ssp_folder_is_up_to_date_with_the_generator():
-    assert ssp_build.stale_files() == [], "run python -m gyroalign.ssp_build"
+    assert ssp_build.stale_files() == [], "run gyroalign docs"
 
 
 def test_ssd_and_every_ssv_validate_against_the_ssp_1_0_schema():
     xmlschema.XMLSchema(SCHEMA / "SystemStructureDescription.xsd").validate(ssp_build.SSP_DIR / "SystemStructure.ssd")
     ssv = xmlschema.XMLSchema(SCHEMA / "SystemStructureParameterValues.xsd")
-    files = sorted(ssp_build.SSP_DIR.glob("*/*.ssv"))  # every experiment's sets and the calibrations
-    calibrations = [calibration.STATIC, calibration.MOUNTING, calibration.FULL]
-    assert len(files) == len(experiments.EXPERIMENTS) * len(system.COMPONENTS) + len(calibrations)
-    assert set(calibrations) <= set(files)
-    for f in files:
+    files = sorted(ssp_build.SSP_DIR.glob("*/*.ssv"))  # every experiment's sets
+    assert len(files) == len(experiments.EXPERIMENTS) * len(system.COMPONENTS)
+    for f in files + [calibration.STATIC, calibration.MOUNTING, calibration.FULL]:  # and the calibrations
         ssv.validate(f)
 
 

@@ -41,7 +41,7 @@ static void fail(const char *what, const char *detail)
 {
     snprintf(load_error, sizeof load_error,
              "%s: %s. This FMU runs the Python it was built with: Python %s, libpython %s, home %s, with numpy. "
-             "Install that Python, or rebuild the FMU on this machine (python build_fmus.py, with a Python built "
+             "Install that Python, or rebuild the FMU on this machine (gyroalign build, with a Python built "
              "with a shared libpython and numpy).",
              what, detail, GA_PYTHON_VERSION, GA_PYTHON_LIBRARY[0] ? GA_PYTHON_LIBRARY : "(none: static Python)",
              GA_PYTHON_HOME);

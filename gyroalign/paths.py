@@ -1,0 +1,40 @@
+"""Where things are, for any install (editable, wheel, ``--target``).
+
+Shipped data is read through ``importlib.resources`` from the installed packages:
+``gyroalign_components`` (the model cores, their README, reference results and
+profiles), ``gyroalign.shim`` (the FMU binary's C sources) and
+``gyroalign/calibrations`` (the shipped calibration parameter sets). What the
+tools make goes under a folder the user chooses, by default the current
+directory: ``build/`` (FMUs, SSP archives) and ``results/``.
+"""
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+
+def package_dir(package: str) -> Path:
+    """The folder of an installed package (its data files live there)."""
+    return Path(str(files(package)))
+
+
+def components_dir() -> Path:
+    return package_dir("gyroalign_components")
+
+
+def shim_dir() -> Path:
+    return package_dir("gyroalign.shim")
+
+
+def calibrations_dir() -> Path:
+    return package_dir("gyroalign") / "calibrations"
+
+
+def build_dir() -> Path:
+    """Build products (FMUs, SSP archives) by default: ./build."""
+    return Path.cwd() / "build"
+
+
+def results_dir() -> Path:
+    """Results by default: ./results."""
+    return Path.cwd() / "results"
