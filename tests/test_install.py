@@ -1,0 +1,43 @@
+"""A user's install, not ours: the wheel (non-editable) in a fresh virtual environment, run from
+another directory. `gyroalign main` builds under ./build and writes ./results; `gyroalign
+validate` finds the shipped references and passes."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    base = tmp_path_factory.mktemp("install")
+    dist = base / "dist"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "-w", str(dist), str(ROOT)], check=True, capture_output=True)
+    (wheel,) = dist.glob("gyroalign-*.whl")
+    env = base / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(env)], check=True)
+    r = subprocess.run([str(env / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel)],
+                       capture_output=True, text=True)
+    if r.returncode != 0 and "Could not find a version" in r.stderr + r.stdout:
+        pytest.skip(f"no package index reachable to install the wheel's dependencies: {r.stderr[-300:]}")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return env
+
+
+def test_wheel_runs_main_and_validate_from_another_directory(venv, tmp_path):
+    gyroalign = str(venv / "bin" / "gyroalign")
+    where = subprocess.run([str(venv / "bin" / "python"), "-c", "import gyroalign; print(gyroalign.__file__)"],
+                           capture_output=True, text=True, cwd=tmp_path, check=True).stdout
+    assert str(venv) in where and str(ROOT) not in where  # the installed copy, not this checkout
+    r = subprocess.run([gyroalign, "main"], capture_output=True, text=True, cwd=tmp_path, timeout=900)
+    assert r.returncode == 0, r.stdout[-1000:] + r.stderr[-2000:]
+    assert (tmp_path / "results" / "pitch_sin.csv").stat().st_size > 0
+    assert len(list((tmp_path / "build" / "fmus").glob("*.fmu"))) == 5
+    r = subprocess.run([gyroalign, "validate"], capture_output=True, text=True, cwd=tmp_path, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert r.stdout.count("OK, bit-identical") == 5
