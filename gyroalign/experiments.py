@@ -45,12 +45,12 @@ _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
 DEG = 3.141592653589793 / 180.0
 PROFILE = "cueing.csv"  # the shipped recorded-style profile (components/motion_profile/profiles/make_cueing.py)
-# The best chain (issue 12): static compensation, the bias-augmented filter; per-axis noise frozen from
-# `python -m gyroalign.study --tune` on its tuning seed pairs (results/estimators.md)
-BEST_KF = {"filter": "bias_kf", "fk_error": [0.1 * DEG] * 3, "bias_instability": [50.0 * DEG / 3600.0] * 3,
-           "arw": [0.05 * DEG] * 3, "scale_error": [0.0] * 3}
-ADAPTIVE_KF = {"filter": "adaptive_bias_kf", "arw": [0.05 * DEG] * 3, "scale_error": [0.0] * 3,
-               "fk_error": [0.01 * DEG] * 3, "bias_instability": [50.0 * DEG / 3600.0] * 3, "adapt_time": [10.0] * 3}
+# The best chain (issue 12): static compensation, the bias-augmented filter with the gyro's ARW, bias
+# instability and RRW; the FK error and the scale-factor uncertainty per axis frozen from `python -m
+# gyroalign.study --tune` on its tuning seed pair (results/estimators.md)
+BEST_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0]}
+ADAPTIVE_KF = {"filter": "adaptive_bias_kf", "scale_error": [0.03, 0.0, 0.0],
+               "fk_error": [0.04 * DEG, 0.02 * DEG, 0.005 * DEG], "adapt_time": [30.0, 10.0, 2.0]}
 
 EXPERIMENTS = {
     e.name: e
