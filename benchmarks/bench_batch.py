@@ -144,11 +144,12 @@ def monte_carlo(ssp: Path, stop_time: float, n: int) -> None:
           + " / ".join(f"{x:.4g}" for x in ekf.mean()) + ", SD " + " / ".join(f"{x:.2g}" for x in ekf.std()))
 
 
-def write_section(path: Path, text: str) -> None:
-    """Replace (or append) this benchmark's section of ``path``, leaving the other sections alone."""
+def write_section(path: Path, text: str, section: str = SECTION, block: bool = True) -> None:
+    """Replace (or append) the section headed ``section`` of ``path``, leaving the other sections alone;
+    ``text`` as a code block (``block``) or as Markdown."""
     old = path.read_text() if path.is_file() else "# Benchmarks\n\nEach section is written by the script it names.\n"
-    body = f"{SECTION}\n\n```\n{text.rstrip()}\n```\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    body = f"{section}\n\n```\n{text.rstrip()}\n```\n" if block else f"{section}\n\n{text.rstrip()}\n"
+    pattern = re.compile(rf"^{re.escape(section)}\n.*?(?=^## |\Z)", re.S | re.M)
     new = pattern.sub(lambda _: body + "\n", old) if pattern.search(old) else old.rstrip("\n") + "\n\n" + body
     path.write_text(new.rstrip("\n") + "\n")
 

@@ -17,15 +17,17 @@ AIMS_US = {"motion_profile": None, "platform": 100, "gyro": 20, "compensator": 3
 CHAIN_AIM_US = 250
 
 
-def median_step_us(name: str, inputs: np.ndarray, dt: float) -> float:
+def step_us(name: str, inputs: np.ndarray, dt: float) -> tuple[float, float]:
+    """(median wall µs, mean CPU µs of this process) of one ``step`` of a fresh core ``name`` over ``inputs``."""
     core = system.core_class(name)()
     times = np.empty(len(inputs))
     clock = time.perf_counter
+    cpu = time.process_time()
     for k, u in enumerate(inputs):
         t0 = clock()
         core.step(k * dt, dt, u)
         times[k] = clock() - t0
-    return float(np.median(times) * 1e6)
+    return float(np.median(times) * 1e6), (time.process_time() - cpu) / len(inputs) * 1e6
 
 
 def main() -> None:
@@ -39,7 +41,7 @@ def main() -> None:
     print(f"{'core':<16}{'median µs/step':>16}{'aim':>8}")
     total = 0.0
     for name in system.COMPONENTS:
-        us = median_step_us(name, chain.chain_inputs(rec, name)[:-1], dt)
+        us = step_us(name, chain.chain_inputs(rec, name)[:-1], dt)[0]
         total += us
         aim = AIMS_US[name]
         print(f"{name:<16}{us:>16.1f}{('≤' + str(aim)) if aim else '':>8}")

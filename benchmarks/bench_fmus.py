@@ -5,7 +5,8 @@ addresses), against the bare core's ``step``; the overheads in µs.
 
     python benchmarks/bench_fmus.py [--fmu-dir build/fmus] [--steps 2000]
 
-Inputs are the component's reference inputs (components/<name>/reference.csv).
+Inputs are what the component sees in the reference experiment (one monolithic chain run), with that
+experiment's parameters.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyroalign import master, system, validate
+from gyroalign import chain, experiments, master, system, validate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -80,13 +81,17 @@ def _direct_cycle(r: validate.FmuRunner, cls, u: np.ndarray, dt: float):
     return cycle
 
 
-def bench(name: str, fmu: Path, steps: int) -> tuple[float, float, float]:
-    """Median µs of the core's step, the fmpy cycle and the direct cycle."""
+def inputs(steps: int) -> dict:
+    """component -> its input rows (steps, n_in) in the reference experiment (one chain run)."""
+    rec = chain.run_chain(experiments.get(validate.REFERENCE_EXPERIMENT).params, steps * system.DT)
+    return {name: chain.chain_inputs(rec, name)[:-1] for name in system.COMPONENTS}
+
+
+def bench(name: str, fmu: Path, u: np.ndarray) -> tuple[float, float, float]:
+    """Median µs of the core's step, the fmpy cycle and the direct cycle over the input rows ``u``."""
     cls = system.core_class(name)
-    ref = validate.read_reference(validate.reference_path(name), cls)
     kw = validate.reference_params(name)
-    u = np.resize(ref.u, (steps, ref.u.shape[1])) if ref.u.size else np.zeros((steps, 0))
-    dt = system.DT
+    dt, steps = system.DT, len(u)
     core = cls(**kw)
     out = [_median_us(lambda k: core.step(k * dt, dt, u[k]), steps)]
     for make in (_fmpy_cycle, _direct_cycle):
@@ -104,8 +109,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args(argv)
     print(f"{'FMU':<16}{'core step':>10}{'fmpy cycle':>12}{'overhead':>10}{'direct cycle':>14}{'overhead':>10}   (µs)")
+    u = inputs(args.steps)
     for name, cls_name in system.COMPONENTS.items():
-        core_us, fmpy_us, direct_us = bench(name, args.fmu_dir / f"{cls_name}.fmu", args.steps)
+        core_us, fmpy_us, direct_us = bench(name, args.fmu_dir / f"{cls_name}.fmu", u[name])
         print(f"{cls_name:<16}{core_us:>10.1f}{fmpy_us:>12.1f}{fmpy_us - core_us:>10.1f}{direct_us:>14.1f}"
               f"{direct_us - core_us:>10.1f}")
     return 0

@@ -507,6 +507,7 @@ class _Stepper:
                       t != "Real") for t, b in self.inputs.items()]
         self.gets = [(_function(fmu, f"fmi2Get{t}", _ACCESS), b.vr_address, len(b.names), b.base, b.stride, b.rows)
                      for t, b in self.outputs.items()]
+        self.held = [None] * len(self.sets)  # the bytes a discrete buffer last set
         self.do_step = _function(fmu, "fmi2DoStep", _DO_STEP)
         self.copies = []  # (dst address, dst stride, dst rows, src address, src stride, src rows, bytes, lag)
 
@@ -534,15 +535,17 @@ class _Stepper:
 
     def exchange(self, r: int, t: float) -> None:
         """Inputs of row r from the sources' outputs, then fmi2SetXXX (a discrete buffer only
-        when it changed, or at r = 0)."""
+        when its bytes differ from those it last set, and at r = 0)."""
         for dst, ds, dn, src, ss, sn, nbytes, lag in self.copies:
             _MEMMOVE(dst + r % dn * ds, src + (r - lag if r else 0) % sn * ss, nbytes)
-        c = self.c
-        for f, vr, n, base, stride, rows, discrete in self.sets:
+        c, held = self.c, self.held
+        for i, (f, vr, n, base, stride, rows, discrete) in enumerate(self.sets):
             a = base + r % rows * stride
-            if discrete and r and ctypes.string_at(a, stride) == ctypes.string_at(base + (r - 1) % rows * stride,
-                                                                                  stride):
-                continue
+            if discrete:
+                now = ctypes.string_at(a, stride)
+                if r and now == held[i]:
+                    continue
+                held[i] = now
             if f(c, vr, n, a) > 1:
                 raise _status_error(self.inst, "fmi2Set", t)
 

@@ -168,44 +168,48 @@ class CoreSlave(Fmi2Slave):
         self._exit_init()
 
     def _step(self, current_time: float, step_size: float) -> int:
-        """One communication step of n samples: u (held) -> n × core.step -> y."""
-        if self._core is None:
+        """One communication step of n samples: u (held) -> n × core.step -> y. The common case, one
+        sample at exactly the FMU's own time, skips the clock check (``samples`` would return 1)."""
+        core, T = self._core, SAMPLE_PERIOD
+        if core is None:
             self.log(self._error or f"{self.instance_name}: doStep before initialisation", Fmi2Status.error)
             return ERROR
-        T = SAMPLE_PERIOD
-        n = samples(current_time, step_size, self._t0 + self._k * T, T)
-        if isinstance(n, str):
+        t = self._t0 + self._k * T
+        n = 1 if step_size == T and current_time == t else samples(current_time, step_size, t, T)
+        if n.__class__ is str:
             self.log(f"{self.instance_name}: {n}", Fmi2Status.error)
             return ERROR
-        u = self._v[self._in].copy()
-        k0, state = self._k, self._core.get_state() if n > 1 else None  # n samples are one step: all or none
-        y = None
+        u = self._v[self._in].tolist()
+        k0, state = self._k, core.get_state() if n > 1 else None  # n samples are one step: all or none
         try:
             for _ in range(n):
-                y = self._core.step(self._t0 + self._k * T, T, u)
+                y = core.step(self._t0 + self._k * T, T, u)
                 self._k += 1
         except InputError as e:  # raised before the core changed (the Core contract)
             if state is not None:
-                self._core.set_state(state)
+                core.set_state(state)
             self._k = k0
             self.log(f"{self.instance_name}: t={current_time!r}: {e}", Fmi2Status.discard)
             return DISCARD
         except Exception as e:  # noqa: BLE001
             return self._fail(f"{self.instance_name}: t={current_time!r}: step failed: {type(e).__name__}: {e}")
-        return self._publish(y, f"t={current_time!r}")
+        return self._publish(y, current_time)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         return self._step(current_time, step_size) <= WARNING
 
-    def _publish(self, y, when: str) -> int:
-        """Outputs := y, unless an element is not finite (then fmi2Error naming it)."""
+    def _publish(self, y, when) -> int:
+        """Outputs := y, unless an element is not finite (then fmi2Error naming it). ``when``: the
+        time for the message (a float: the step's start; else its text)."""
         y = np.asarray(y, dtype=float)
-        if not math.isfinite(float(y.sum())):
-            names = self.CORE.output_names()
-            bad = next(i for i, x in enumerate(y.tolist()) if not math.isfinite(x))
-            return self._fail(f"{self.instance_name}: {when}: output {names[bad]}={float(y[bad])!r} is not finite")
-        self._v[self._out] = y
-        return OK
+        vals = y.tolist()  # a plain sum is cheaper than numpy's; it overflows only if the values are huge
+        if math.isfinite(sum(vals)) or all(map(math.isfinite, vals)):
+            self._v[self._out] = y
+            return OK
+        names = self.CORE.output_names()
+        bad = next(i for i, x in enumerate(vals) if not math.isfinite(x))
+        when = f"t={when!r}" if isinstance(when, float) else when
+        return self._fail(f"{self.instance_name}: {when}: output {names[bad]}={float(y[bad])!r} is not finite")
 
     def _fail(self, msg: str) -> int:
         self._error, self._core = msg, None

@@ -167,7 +167,7 @@ class Platform(Core):
         self.y = self._outputs(*self._measure(self.q), saturated=False, dt=0.0)
 
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
-        u = np.asarray(u, dtype=float).tolist()
+        u = u.tolist() if isinstance(u, np.ndarray) else list(u)
         self.check_inputs(u)
         if dt != self.servo.dt:
             self._discretise(dt)

@@ -1,0 +1,223 @@
+"""The speed report (issue 11): every figure measured in this one run, written to the "## Speed" section
+of results/benchmarks.md (the other sections are left alone).
+
+Per round (``--rounds``, the measurements interleaved, so a change of the machine's load hits all of them):
+- each model core stepped over the inputs it sees in the 60 s pitch sine (bench_cores.step_us);
+- each FMU's set / doStep / get cycle through fmpy's FMU2Slave and through the library's functions as our
+  master calls them, against the bare core (bench_fmus.bench): the FMU overhead per call;
+- the 60 s pitch-sine system: the monolithic chain; our master (a loaded ``master.System``) Gauss-Seidel on
+  the uniform clock, Gauss-Seidel on libcosim's nanosecond clock (``time_grid="ns"``), Jacobi; OSP libcosim
+  (libcosimpy, in process) on the same .ssp, its set-up (``from_ssp_file``) apart from its steps; our
+  set-up (``master.simulate`` to stop time 0: read the .ssp, unpack, load, instantiate, initialise);
+- with ``--hour-rounds`` of them: a 1 h run in a child process (``master.simulate(..., output=CSV)``):
+  wall, CPU and peak memory (the child's maximum RSS).
+
+Wall time and CPU time of this process beside it: the machine is shared (several agents on two
+cores), so the wall time includes the time others held the cores; the CPU time does not (it still grows
+when the other processes share the caches). The load average is printed with every round. Every figure is
+"median [min … max] (n)" over the rounds.
+
+    python benchmarks/run_all.py [--rounds 5] [--hour-rounds 5] [--stop-time 60] [--out results/benchmarks.md]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import bench_batch
+import bench_cores
+import bench_fmus
+import numpy as np
+
+from gyroalign import build, chain, experiments, master, system
+
+ROOT = Path(__file__).resolve().parent.parent
+SECTION = "## Speed"
+EXPERIMENT = "pitch_sin"
+spread, load = bench_batch.spread, bench_batch.load
+
+HOUR_SCRIPT = """
+import sys, time
+from gyroalign import master
+t = time.perf_counter()
+master.simulate(sys.argv[1], stop_time=float(sys.argv[2]), output=sys.argv[3], progress=False)
+print(time.perf_counter() - t)
+"""
+
+
+def timed(f):
+    """(result, wall s, CPU s of this process, every thread: libcosim steps in its own) of f()."""
+    w, c = time.perf_counter(), time.process_time()
+    r = f()
+    return r, time.perf_counter() - w, time.process_time() - c
+
+
+def libcosim(ssp: Path, n: int):
+    """(set-up s, stepping s) wall and CPU of OSP libcosim running ``ssp`` for n steps of 10 ms."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex, w0, c0 = timed(lambda: CosimExecution.from_ssp_file(str(ssp), step_size=round(system.DT * 1e9)))
+    ok, w1, c1 = timed(lambda: ex.step(n))
+    if not ok:
+        raise RuntimeError("libcosim: a step failed")
+    return (w0, c0), (w1, c1)
+
+
+def hour_run(ssp: Path, stop_time: float) -> dict:
+    """A ``stop_time`` run in a child process writing every signal to a CSV: wall, CPU, peak RSS, CSV size."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.csv"
+        t = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-c", HOUR_SCRIPT, str(ssp), str(stop_time), str(out)],
+                             stdout=subprocess.PIPE, text=True)
+        _, status, use = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t
+        if status != 0:
+            raise RuntimeError(f"the {stop_time:g} s run failed (status {status})")
+        return {"wall": wall, "cpu": use.ru_utime + use.ru_stime, "rss": use.ru_maxrss / 1024,
+                "csv": out.stat().st_size / 2**20, "sim": float(p.stdout.read())}
+
+
+def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fmus: Path, first: bool) -> dict:
+    """Every measurement once; {name: value}."""
+    n = int(round(T / system.DT))
+    m = {}
+    for name in system.COMPONENTS:
+        m[f"core.{name}"], m[f"core_cpu.{name}"] = bench_cores.step_us(name, u[name], system.DT)
+    for name, cls in system.COMPONENTS.items():
+        m[f"cycle.{name}"] = bench_fmus.bench(name, fmus / f"{cls}.fmu", u[name])
+    ref, m["chain"], m["chain_cpu"] = timed(lambda: chain.run_chain(params, T))
+    runs = {"gs": ("gauss-seidel", "uniform"), "ns": ("gauss-seidel", "ns"), "jacobi": ("jacobi", "uniform")}
+    out = {}
+    for key, (how, grid) in runs.items():
+        out[key], m[key], m[f"{key}_cpu"] = timed(lambda how=how, grid=grid: sim.simulate(
+            T, master=how, progress=False, time_grid=grid))
+    (m["cosim_setup"], m["cosim_setup_cpu"]), (m["cosim"], m["cosim_cpu"]) = libcosim(ssp, n)
+    _, m["setup"], m["setup_cpu"] = timed(lambda: master.simulate(ssp, stop_time=0.0, progress=False))
+    if first:
+        m["same_chain"] = all(np.array_equal(ref[f], out["gs"][f]) for f in ref.dtype.names)
+        m["same_ns"] = all(np.array_equal(out["gs"][f], out["ns"][f]) for f in ref.dtype.names if f != "time")
+    return m
+
+
+def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], args) -> str:
+    """The section's Markdown."""
+    n = int(round(T / system.DT))
+    col = {k: [r[k] for r in rounds] for k in rounds[0] if not k.startswith("same")}
+    us = {k: [1e6 * x / n for x in v] for k, v in col.items() if not k.startswith(("core", "cycle"))}
+    one = rounds[0]
+    lines = [
+        f"`python benchmarks/run_all.py --rounds {args.rounds} --hour-rounds {args.hour_rounds}`, "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, Python "
+        f"{sys.version.split()[0]}, numpy {np.__version__}. Every figure: median [min … max] (n) over "
+        f"{len(rounds)} interleaved rounds. The machine is shared by several agents: wall time includes the time "
+        "the others held the two cores, CPU time (this process's) does not, so both are given.",
+        "",
+        "Load average (1 / 5 / 15 min) at the start, after each round and at the end: " + "; ".join(loads) + ".",
+        "",
+        "### Model cores and FMU cycles (µs per 10 ms step, 60 s pitch sine inputs)",
+        "",
+        "| component | core step, median wall | core step, mean CPU | fmpy cycle (overhead) | our master's cycle "
+        "(overhead) |",
+        "|---|---|---|---|---|",
+    ]
+    for name in system.COMPONENTS:
+        core, fm, di = ([c[i] for c in col[f"cycle.{name}"]] for i in range(3))
+        lines.append(f"| {name} | {spread(col[f'core.{name}'])} | {spread(col[f'core_cpu.{name}'])} | "
+                     f"{spread(fm)} ({spread([a - b for a, b in zip(fm, core)])}) | "
+                     f"{spread(di)} ({spread([a - b for a, b in zip(di, core)])}) |")
+    cores = [sum(r[f"core_cpu.{c}"] for c in system.COMPONENTS) for r in rounds]
+    lines.append(f"| **sum of the cores** | | {spread(cores)} | | |")
+    lines += [
+        "",
+        "A cycle is fmi2SetXXX of the inputs, fmi2DoStep, fmi2GetXXX of the outputs (median of the calls); "
+        "the overhead is the cycle minus the bare core's median step.",
+        "",
+        f"### The {T:g} s pitch-sine system ({n} steps, five FMUs)",
+        "",
+        "| run | wall s | CPU s | µs per step (CPU) | × real time (wall) |",
+        "|---|---|---|---|---|",
+    ]
+    rows = (("monolithic chain (same cores, no FMI)", "chain", True),
+            ("our master, Gauss-Seidel, uniform clock", "gs", True),
+            ("our master, Gauss-Seidel, libcosim's ns clock", "ns", True),
+            ("our master, Jacobi, uniform clock", "jacobi", True),
+            ("OSP libcosim (Jacobi, ns clock), its steps", "cosim", True),
+            ("OSP libcosim, its set-up (from_ssp_file)", "cosim_setup", False),
+            ("our set-up (read .ssp, unpack, load, instantiate, initialise)", "setup", False))
+    for label, k, run in rows:
+        lines.append(f"| {label} | {spread(col[k])} | {spread(col[k + '_cpu'])} | "
+                     + (f"{spread(us[k + '_cpu'], '{:.1f}')} | {spread([T / x for x in col[k]], '{:.1f}')} |"
+                        if run else " | |"))
+
+    def ratio(a, b, i=""):
+        return spread([x / y for x, y in zip(col[a + i], col[b + i])], "{:.2f}")
+
+    over_w = [a - b for a, b in zip(us["gs"], us["chain"])]
+    over_c = [a - b for a, b in zip(us["gs_cpu"], us["chain_cpu"])]
+    lines += [
+        "",
+        f"- co-simulation / chain: {ratio('gs', 'chain')} wall, {ratio('gs', 'chain', '_cpu')} CPU; "
+        f"master + adapter overhead (co-simulation − chain, per step): {spread(over_w, '{:.1f}')} µs wall, "
+        f"{spread(over_c, '{:.1f}')} µs CPU (target ≤ 30)",
+        f"- ns-clock penalty, Gauss-Seidel ns / uniform: {ratio('ns', 'gs')} wall, {ratio('ns', 'gs', '_cpu')} CPU "
+        "(target ≤ 1.1)",
+        f"- libcosim's steps / our Jacobi: {ratio('cosim', 'jacobi')} wall, {ratio('cosim', 'jacobi', '_cpu')} CPU "
+        "(our speed relative to libcosim's; target ≥ 1.5)",
+        f"- target 100× real time (≤ {T / 100:g} s): co-simulation {spread(col['gs'])} s wall",
+        f"- bit for bit (first round): co-simulation = chain {one['same_chain']}; ns clock = uniform clock "
+        f"{one['same_ns']} (libcosim = our Jacobi: tests/test_master.py)",
+    ]
+    if hours:
+        h = {k: [x[k] for x in hours] for k in hours[0]}
+        lines += [
+            "",
+            f"### A {args.hour:g} s run (child process, every signal recorded and written to CSV)",
+            "",
+            f"- wall {spread(h['wall'])} s (simulate + CSV {spread(h['sim'])} s), CPU {spread(h['cpu'])} s; "
+            f"{spread([args.hour / x for x in h['wall']], '{:.1f}')} × real time",
+            f"- peak memory (max RSS) {spread(h['rss'], '{:.0f}')} MiB; CSV {spread(h['csv'], '{:.0f}')} MiB",
+        ]
+    lines += ["", f"This process's peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB."]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds (default 5)")
+    ap.add_argument("--hour-rounds", type=int, default=5, help="of those, rounds with a 1 h run (default 5)")
+    ap.add_argument("--stop-time", type=float, default=60.0, help="s of the system runs (default 60)")
+    ap.add_argument("--hour", type=float, default=3600.0, help="s of the long run (default 3600)")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks.md")
+    args = ap.parse_args(argv)
+    T = args.stop_time
+    params = experiments.get(EXPERIMENT).params
+    rec = chain.run_chain(params, T)
+    u = {name: chain.chain_inputs(rec, name)[:-1] for name in system.COMPONENTS}
+    loads, rounds, hours = [load().split(" (")[0].removeprefix("load average ")], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        ssp = build.build_system(Path(tmp)) / f"{EXPERIMENT}.ssp"  # the FMUs of these sources
+        with master.System(ssp) as sim:
+            for i in range(args.rounds):
+                rounds.append(one_round(ssp, sim, params, T, u, Path(tmp) / "fmus", i == 0))
+                if i < args.hour_rounds:
+                    hours.append(hour_run(ssp, args.hour))
+                loads.append(load().split(" (")[0].removeprefix("load average "))
+                print(f"round {i + 1}/{args.rounds}: co-simulation {rounds[-1]['gs']:.2f} s, chain "
+                      f"{rounds[-1]['chain']:.2f} s; {load()}", file=sys.stderr)
+    text = report(rounds, hours, T, loads, args)
+    print(text)
+    bench_batch.write_section(args.out, text, SECTION, block=False)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
