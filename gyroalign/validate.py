@@ -1,17 +1,22 @@
 """Component-wise validation: each FMU alone, driven by recorded inputs, against
-its reference result ``components/<name>/reference.csv``.
+its reference results ``components/<name>/reference_<experiment>.csv.gz``.
 
-The reference CSV holds one row per communication point t_k = k·dt: ``time``,
-the component's inputs u_k (FMI names; held over [t_k, t_k+1]; the last row is
-not used) and its outputs y(t_k) (row 0: after initialisation), written with
-17 significant digits so every double round-trips exactly. The inputs are
-recorded from the monolithic chain (``gyroalign.chain.run_chain``) running the
-first 10 s of the ``pitch_sin`` experiment, i.e. what the upstream cores feed
-the component; the FMU gets that experiment's parameter values too.
+Each component has one reference per experiment in ``REFERENCE_EXPERIMENTS``
+(``components/<name>/reference_<experiment>.csv.gz``, 60 s: long enough for every
+stage to act — both dynamic compensations with nonzero estimates, the fuzzy
+weighting away from its floor, the transmissions ringing). A reference holds one
+row per communication point t_k = k·dt: ``time``, the component's inputs u_k
+(FMI names; held over [t_k, t_k+1]; the last row is not used) and its outputs
+y(t_k) (row 0: after initialisation), written with 17 significant digits so
+every double round-trips exactly (gzip, no timestamp: the same bytes for the
+same numbers). The inputs are recorded from the monolithic chain
+(``gyroalign.chain.run_chain``), i.e. what the upstream cores feed the
+component; the FMU gets that experiment's parameter values too.
 """
 from __future__ import annotations
 
 import csv
+import gzip
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +27,14 @@ from . import chain, experiments, paths, ssp_build, system
 from .files import atomic_write, replacing
 
 COMPONENTS_DIR = paths.components_dir()
-REFERENCE_STOP_TIME = 10.0  # s
-REFERENCE_EXPERIMENT = "pitch_sin"
+REFERENCE_STOP_TIME = 60.0  # s
+REFERENCE_EXPERIMENTS = ("pitch_sin", "multisine")
+REFERENCE_EXPERIMENT = REFERENCE_EXPERIMENTS[0]  # the one the README plots and the host tests replay
 
 
-def reference_params(name: str) -> dict:
+def reference_params(name: str, experiment: str = REFERENCE_EXPERIMENT) -> dict:
     """The reference experiment's parameter values of component ``name`` (port names)."""
-    return experiments.get(REFERENCE_EXPERIMENT).params.get(name, {})
+    return experiments.get(experiment).params.get(name, {})
 
 
 def scalar_params(name: str, params: dict) -> dict:
@@ -36,22 +42,25 @@ def scalar_params(name: str, params: dict) -> dict:
     return {n: x for _, n, x in ssp_build.scalar_parameters(name, params)}
 
 
-def reference_path(name: str) -> Path:
-    return COMPONENTS_DIR / name / "reference.csv"
+def reference_path(name: str, experiment: str = REFERENCE_EXPERIMENT) -> Path:
+    return COMPONENTS_DIR / name / f"reference_{experiment}.csv.gz"
 
 
 # -- recording -----------------------------------------------------------------------
 def record_references(names=None, stop_time: float = REFERENCE_STOP_TIME, dt: float = system.DT) -> list[Path]:
-    """Rerun the chain and rewrite the reference CSVs of ``names`` (default: all)."""
-    rec = chain.run_chain(experiments.get(REFERENCE_EXPERIMENT).params, stop_time=stop_time, dt=dt)
+    """Rerun the chain and rewrite the references of ``names`` (default: all) for every reference
+    experiment, and the README plots."""
+    names = list(names or system.COMPONENTS)
     paths = []
-    for name in names or system.COMPONENTS:
-        cls = system.core_class(name)
-        y = np.column_stack([rec[f"{name}.{s}"] for s in cls.output_names()])
-        write_reference(reference_path(name), rec["time"], cls.input_names(), chain.chain_inputs(rec, name),
-                        cls.output_names(), y)
-        paths += [reference_path(name), plot_reference(name)]
-    return paths
+    for experiment in REFERENCE_EXPERIMENTS:
+        rec = chain.run_chain(experiments.get(experiment).params, stop_time=stop_time, dt=dt)
+        for name in names:
+            cls = system.core_class(name)
+            y = np.column_stack([rec[f"{name}.{s}"] for s in cls.output_names()])
+            write_reference(reference_path(name, experiment), rec["time"], cls.input_names(),
+                            chain.chain_inputs(rec, name), cls.output_names(), y)
+            paths.append(reference_path(name, experiment))
+    return paths + [plot_reference(name) for name in names]
 
 
 def reference_plot_path(name: str) -> Path:
@@ -70,8 +79,8 @@ def plot_reference(name: str) -> Path:
 def write_reference(path: Path, time, in_names, u, out_names, y) -> None:
     data = np.column_stack([time, u, y]) if len(in_names) else np.column_stack([time, y])
     header = ",".join(["time", *in_names, *out_names])
-    with replacing(path) as tmp:
-        np.savetxt(tmp, data, fmt="%.17g", delimiter=",", header=header, comments="")
+    with replacing(path) as tmp, open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+        np.savetxt(f, data, fmt="%.17g", delimiter=",", header=header, comments="")
 
 
 @dataclass
@@ -85,7 +94,7 @@ class Reference:
 
 def read_reference(path: Path, core_class) -> Reference:
     """Read a reference CSV; its columns must be exactly time, the core's inputs, its outputs."""
-    with open(path, newline="") as f:
+    with gzip.open(path, "rt", newline="") as f:
         header = next(csv.reader(f))
     ins, outs = core_class.input_names(), core_class.output_names()
     if header != ["time", *ins, *outs]:
@@ -224,18 +233,27 @@ def ensure_current(fmu: Path, name: str, report=print) -> Path:
         return fmu_build.build_fmu(name, system.COMPONENTS[name], fmu.parent, Path(work))
 
 
+def check(fmu: Path, name: str, experiment: str = REFERENCE_EXPERIMENT) -> list[str]:
+    """The differences of ``fmu`` (component ``name``) from its reference of ``experiment``."""
+    cls = system.core_class(name)
+    ref = read_reference(reference_path(name, experiment), cls)
+    dt = float(ref.time[1] - ref.time[0]) if len(ref.time) > 1 else system.DT
+    y = run_fmu(fmu, cls, ref.u, dt, scalar_params(name, reference_params(name, experiment)))
+    return differences(ref.output_names, ref.time, ref.y, y)
+
+
 def validate(fmu_dir: Path, names=None, report=print) -> dict[str, list[str]]:
-    """Rerun every FMU (rebuilt first if stale) against its reference CSV; component -> list of
-    differences."""
+    """Rerun every FMU (rebuilt first if stale) against each of its references; component ->
+    list of differences."""
     result = {}
     for name in names or system.COMPONENTS:
-        cls = system.core_class(name)
-        ref = read_reference(reference_path(name), cls)
-        dt = float(ref.time[1] - ref.time[0]) if len(ref.time) > 1 else system.DT
         fmu = ensure_current(Path(fmu_dir) / f"{system.COMPONENTS[name]}.fmu", name, report)
-        y = run_fmu(fmu, cls, ref.u, dt, scalar_params(name, reference_params(name)))
-        result[name] = differences(ref.output_names, ref.time, ref.y, y)
-        report(f"{name}: " + ("OK, bit-identical to reference" if not result[name] else "DIFFERS"))
-        for line in result[name]:
-            report(f"  {line}")
+        result[name] = []
+        for experiment in REFERENCE_EXPERIMENTS:
+            diffs = check(fmu, name, experiment)
+            result[name] += [f"{experiment}: {d}" for d in diffs]
+            report(f"{name} ({experiment}, {REFERENCE_STOP_TIME:g} s): "
+                   + ("OK, bit-identical to reference" if not diffs else "DIFFERS"))
+            for line in diffs:
+                report(f"  {line}")
     return result

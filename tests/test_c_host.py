@@ -105,7 +105,7 @@ def outputs(stdout: str) -> np.ndarray:
 @pytest.mark.parametrize("env_kind", ["no-python", "system-python"])
 @pytest.mark.parametrize("name", NAMES)
 def test_c_host_reproduces_the_reference_bit_for_bit(host, unzipped, tmp_path, name, env_kind, clock):
-    """10 s at 10 ms with the reference inputs: every output equals reference.csv, exit 0."""
+    """The pitch-sine reference (60 s at 10 ms) replayed: every output equals it bit for bit, exit 0."""
     r = run_host(host, plan(tmp_path / "plan", unzipped[name], name, clock=clock), env_kind)
     assert r.returncode == 0, r.stderr
     assert "init 0" in r.stdout and "step " not in r.stdout, r.stdout[:500] + r.stderr

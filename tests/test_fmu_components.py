@@ -80,12 +80,14 @@ def test_validate_command_reports_a_difference(fmus, tmp_path, monkeypatch, caps
     cls, ref, _, _ = _case(name)
     y = ref.y.copy()
     y[500, 1] = np.nextafter(y[500, 1], np.inf)  # one ulp, one sample
-    bad = tmp_path / "reference.csv"
+    bad = tmp_path / "reference.csv.gz"
     validate.write_reference(bad, ref.time, ref.input_names, ref.u, ref.output_names, y)
-    monkeypatch.setattr(validate, "reference_path", lambda n: bad)
+    real, first = validate.reference_path, validate.REFERENCE_EXPERIMENT
+    monkeypatch.setattr(validate, "reference_path", lambda n, e=first: bad if e == first else real(n, e))
     result = validate.validate(fmus[name].parent, [name])
     assert len(result[name]) == 1
-    assert result[name][0].startswith("volts[2]: differs at 1 of 1001 points, first at t=5.0: reference ")
+    assert result[name][0].startswith(f"pitch_sin: volts[2]: differs at 1 of {len(ref.time)} points, first at t=5.0: "
+                                      "reference ")
     from gyroalign import cli
 
     assert cli.main(["validate", "--fmu-dir", str(fmus[name].parent), "--only", name]) == 1
