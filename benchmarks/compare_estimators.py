@@ -1,4 +1,4 @@
-"""The estimators of results/ compared over seeds on the monolithic chain (SPEC §8): mean ± SD.
+"""The estimators of results/ compared over seeds on the monolithic chain: mean ± SD.
 
 One chain run of pitch_sin per (gyro seed, platform seed), the compensator and the EKF re-stepped
 with each estimator's parameters (figures.seed_table, what `python -m gyroalign figures` puts in

@@ -1,4 +1,4 @@
-"""The compensator README's dynamic-compensation numbers, measured on the chain (SPEC §4, §7).
+"""The compensator README's dynamic-compensation numbers, measured on the chain.
 
 Per (gyro seed, platform seed), 60 s chain runs of the pitch experiments with dyn_skip = 0, 1, 2
 (the experiments' compensator parameters otherwise); scoring as tests/test_findings.py (from the

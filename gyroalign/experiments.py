@@ -1,4 +1,4 @@
-"""The thesis's chapter-4 experiments as data (SPEC §7).
+"""The thesis's chapter-4 experiments as data.
 
 Each experiment: a stop time and the parameter values that differ from the
 cores' defaults, per component. The same data feed the monolithic chain

@@ -1,4 +1,4 @@
-"""The chapter-4 figures, the summary and the estimator comparison (SPEC §7, §8).
+"""The chapter-4 figures, the summary and the estimator comparison.
 
 ``make_all()`` co-simulates every experiment (and the EKF / dyn-2 variants of
 pitch_sin, same seeds), reruns the estimators on the chain over several seeds,
@@ -336,7 +336,7 @@ CLAIMS = {
              "value', §4.4); two parts: (a) the EKF beats the gyro-only attitude on every axis, (b) it beats FK on "
              "every axis (RMS)"),
     "multisine": ("(not in the thesis) dynamic compensation assumes periodic zero-mean motion; on other motion "
-                  "it removes real signal", "SPEC §4", "—"),
+                  "it removes real signal", "not in the thesis", "—"),
 }
 IMPROVED_TEXT = ("static compensation online (this run's rest mean) where the run compensates, the alignment "
                  "K̂⁻¹ (scale factors too), dyn_skip 2, the dyn-2 slope from window means, FK of the encoders")

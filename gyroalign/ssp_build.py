@@ -72,7 +72,7 @@ def ssd_tree() -> ET.Element:
     root = ET.Element(
         _q("ssd", "SystemStructureDescription"),
         {"version": "1.0", "name": SYSTEM_NAME, "generationTool": "gyroalign.ssp_build",
-         "description": "Gyroscope auto-alignment on a 3-leg 6-DOF motion platform (SPEC §1, fig. 2-1)"},
+         "description": "Gyroscope auto-alignment on a 3-leg 6-DOF motion platform (thesis fig. 2-1)"},
     )
     sysel = ET.SubElement(root, _q("ssd", "System"), {"name": SYSTEM_NAME})
     elements = ET.SubElement(sysel, _q("ssd", "Elements"))

@@ -1,4 +1,4 @@
-"""The system: which components, in which data-flow order, wired how (SPEC §1).
+"""The system: which components, in which data-flow order, wired how.
 
 One declaration, used by the monolithic chain, the SSD writer and the
 co-simulation master.

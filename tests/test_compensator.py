@@ -1,4 +1,4 @@
-"""Compensator core: filter, quaternion integration, static and dynamic compensation (SPEC §4)."""
+"""Compensator core: filter, quaternion integration, static and dynamic compensation."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""FuzzyEKF core and EKF math against filterpy, analytic Riccati solutions and the SPEC §5 pitfalls."""
+"""FuzzyEKF core and EKF math against filterpy, analytic Riccati solutions and known Euler-EKF pitfalls."""
 import math
 
 import numpy as np

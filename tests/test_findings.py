@@ -1,4 +1,4 @@
-"""The thesis's chapter-4 findings as numbers on the monolithic chain (SPEC §7, issue 3).
+"""The thesis's chapter-4 findings as numbers on the monolithic chain.
 
 Every finding is checked on the default seeds (gyro 1, platform 0) in the default run, and on three
 (gyro seed, platform seed) pairs in the slow-marked test. Scoring as in results/: from the rise
@@ -19,7 +19,7 @@ test prints them):
   transient): the FK misses the transmissions' play and compliance and the plate's coupled modes
   (a few tenths of a degree peak to peak, mostly at 3-10 Hz, platform README), which the gyro sees;
   the EKF keeps the FK's drift-free low frequencies and takes the gyro's high ones;
-- on a multisine, dynamic compensation removes real signal (SPEC §4).
+- on a multisine, dynamic compensation removes real signal.
 """
 import numpy as np
 import pytest

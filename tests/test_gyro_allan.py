@@ -1,4 +1,4 @@
-"""Gyro random errors (SPEC §3): the Allan deviation of a one-hour static record (allantools, an
+"""Gyro random errors: the Allan deviation of a one-hour static record (allantools, an
 independent implementation) recovers the configured angle random walk and bias instability."""
 import math
 

@@ -1,4 +1,4 @@
-"""Gyro core (SPEC §3): the deterministic error terms, against analytic values and scipy's rotations."""
+"""Gyro core: the deterministic error terms, against analytic values and scipy's rotations."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""MotionProfile: periods, running edge, smooth-start bound, multisine, CSV (SPEC §6, §7)."""
+"""MotionProfile: periods, running edge, smooth-start bound, multisine, CSV."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Platform: IK/FK identities, Jacobians, servo discretisation, truth vs FK, rates, errors, state (SPEC §2)."""
+"""Platform: IK/FK identities, Jacobians, servo discretisation, truth vs FK, rates, errors, state."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Rotations, Z-Y-X Euler angles and quaternions (SPEC §2, eq. 2.21-2.26, 3.1).
+"""Rotations, Z-Y-X Euler angles and quaternions (thesis eq. 2.21-2.26, 3.1).
 
 Conventions: R(φ,θ,ψ) = R_z(ψ)·R_y(θ)·R_x(φ) maps plate (body) coordinates to
 base coordinates; quaternions are scalar-first, e = [e0 e1 e2 e3], unit norm,

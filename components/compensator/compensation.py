@@ -1,4 +1,4 @@
-"""Static and dynamic gyro compensation (SPEC §4, thesis §3.2.1, §3.2.2, figs 3-1/3-2, §4.2-4.3).
+"""Static and dynamic gyro compensation (thesis §3.2.1, §3.2.2, figs 3-1/3-2, §4.2-4.3).
 
 Both stages work on the filtered rate x (the thesis filters first, step 3 of figs 3-1/3-2, and
 accumulates the filtered rates in step 4).

@@ -1,4 +1,4 @@
-"""Compensator model core: volts → rates → low pass → static/dynamic compensation → attitude (SPEC §4).
+"""Compensator model core: volts → rates → low pass → static/dynamic compensation → attitude.
 
 Per sample, in the thesis's order (§3.2.2 steps 2-5, §4.1):
     p_raw = (V − V_ref + C_comp)/SF                       (per axis, the thesis's code)
@@ -7,7 +7,7 @@ Per sample, in the thesis's order (§3.2.2 steps 2-5, §4.1):
     p_comp = x − b_dyn1 − s_dyn2·(t − t̄)                  (compensation.py)
     e ← e ⊗ exp(½ p_comp dt), renormalised; att_gyro = Z-Y-X Euler of e (eq. 2.21-2.26)
 
-``running`` (SPEC §6) is latched at its first rise (the Ethernet trigger of §3.4): before it the
+``running`` is latched at its first rise (the Ethernet trigger of §3.4): before it the
 online static calibration accumulates; at it the calibration freezes, the dynamic windows start
 and the attitude restarts from att0 (the gyro computer starts its attitude at the trigger);
 before it the attitude integrates from att0 too, so a record at rest shows the raw drift.

@@ -1,4 +1,4 @@
-"""Second-order low-pass filter integrated by fourth-order Runge-Kutta (SPEC §4, thesis §3.2.2 step 3, §4.1).
+"""Second-order low-pass filter integrated by fourth-order Runge-Kutta (thesis §3.2.2 step 3, §4.1).
 
 Per axis: ÿ + 2ζω_n ẏ + ω_n² y = ω_n² u, as the state (y, ẏ), advanced by one classical RK4 step
 of length h per sample with the input u held over the step.

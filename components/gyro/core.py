@@ -1,4 +1,4 @@
-"""Gyro: three single-axis MEMS vibrating gyros with voltage outputs behind an A/D card (SPEC §3).
+"""Gyro: three single-axis MEMS vibrating gyros with voltage outputs behind an A/D card.
 
 Per axis, in signal order (vectors are the three axes; ∘ is elementwise):
 

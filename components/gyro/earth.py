@@ -1,4 +1,4 @@
-"""Earth rotation seen by the gyros (SPEC §3: 15.041 °/h by latitude and heading).
+"""Earth rotation seen by the gyros.
 
 Base (local-level) frame of the platform: z up, x horizontal at azimuth
 ``heading`` (clockwise from true north), y = z × x. In it the Earth rate is

@@ -1,4 +1,4 @@
-"""MotionProfile: the commanded pose generator (SPEC §6, §7).
+"""MotionProfile: the commanded pose generator.
 
 pose(t) = work point + w((t − t_rest)/t_ramp)·m(t − t_rest) for t ≥ t_rest, the work point before;
 w is the C² smooth step 10s³ − 15s⁴ + 6s⁵ (clipped to [0, 1]), so velocity and acceleration start from

@@ -1,4 +1,4 @@
-"""Motion scenarios: the motion m(τ) about the work point, τ = time since motion began (SPEC §6, §7).
+"""Motion scenarios: the motion m(τ) about the work point, τ = time since motion began.
 
 Each returns the offsets [x y z φ θ ψ] (m, rad) at one τ ≥ 0, before the smooth start.
 """

@@ -1,4 +1,4 @@
-"""Platform: the 3-leg 6-DOF motion platform as a model core (SPEC §2).
+"""Platform: the 3-leg 6-DOF motion platform as a model core.
 
 Per 10 ms step: commanded pose → joint commands by the closed-form IK of the
 NOMINAL geometry, clamped to the strokes; six servo loops (different
@@ -38,7 +38,7 @@ MODE_AXES = (math.pi / 6, 0.0, math.pi / 6)  # rad: plate + payload principal ax
 
 
 class Platform(Core):
-    """3-leg 6-DOF platform: servos, real mechanism, structural mode, encoders, FK (SPEC §2)."""
+    """3-leg 6-DOF platform: servos, real mechanism, structural mode, encoders, FK."""
 
     PORTS = (
         Port("rail_radius", "parameter", "distance of each rail's centre from the base centre", "m", 0.40,

@@ -1,4 +1,4 @@
-"""Geometry of the 3-leg 6-DOF platform (SPEC §2, fig. 2-4).
+"""Geometry of the 3-leg 6-DOF platform (thesis fig. 2-4).
 
 Rail i runs from B_i1 to B_i3 in the base plane, unit direction
 d_i = (B_i3 − B_i1)/|B_i3 − B_i1|; its slider (leg foot) sits at

@@ -1,4 +1,4 @@
-"""Inverse and forward kinematics of the 3-leg platform (SPEC §2, eq. 2.1-2.15).
+"""Inverse and forward kinematics of the 3-leg platform (thesis eq. 2.1-2.15).
 
 Pose X = [x y z φ θ ψ] (plate origin T in the base frame, Z-Y-X Euler angles),
 joints q = [l1 l2 l3 s1 s2 s3] (leg lengths, slider positions along the rails).

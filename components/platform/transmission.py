@@ -1,4 +1,4 @@
-"""The actuator transmissions after the encoders: backlash, then compliance (SPEC §2).
+"""The actuator transmissions after the encoders: backlash, then compliance.
 
 Per actuator j the encoder (leg) or linear scale (slider) sits on the motor side, position q_M.
 Between it and the load side q_L (what the real mechanism moves with) are:
