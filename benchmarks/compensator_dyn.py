@@ -22,7 +22,7 @@ import numpy as np
 from gyroalign import chain, experiments, scoring
 from gyroalign_components.common.rotation import wrap_angle
 
-DEG = scoring.DEG
+RAD_TO_DEG = scoring.RAD_TO_DEG
 RUNS = (("dyn 1", "pitch_dyn1"), ("dyn 2 endpoints", "pitch_dyn2"), ("dyn 2 window_means", "pitch_dyn2_means"))
 
 
@@ -45,8 +45,8 @@ def window_means(r: np.ndarray, n_windows: int = 3) -> tuple[np.ndarray, np.ndar
     n, k0 = N, scoring.start_index(r)
     x = r["compensator.rate_filt[2]"] - r["compensator.bias_static[2]"]
     w = [slice(k0 + 1 + j * n, k0 + 1 + (j + 1) * n) for j in range(n_windows)]  # outputs at t + T
-    return (np.array([r["platform.rate_true[2]"][s].mean() * DEG for s in w]),
-            np.array([x[s].mean() * DEG for s in w]))
+    return (np.array([r["platform.rate_true[2]"][s].mean() * RAD_TO_DEG for s in w]),
+            np.array([x[s].mean() * RAD_TO_DEG for s in w]))
 
 
 def main(argv=None) -> int:
@@ -68,9 +68,9 @@ def main(argv=None) -> int:
             d1 = r["dyn 1"]
             rms = scoring.score(d1, "compensator.att_gyro").rms
             k0 = scoring.start_index(d1)
-            e = wrap_angle(d1["compensator.att_gyro[2]"][k0:] - d1["platform.att_true[2]"][k0:]) * DEG
+            e = wrap_angle(d1["compensator.att_gyro[2]"][k0:] - d1["platform.att_true[2]"][k0:]) * RAD_TO_DEG
             k = k0 + 1 + (skip + 1) * N + 1  # inside the window after the first used one
-            slope = [r["dyn 2 endpoints"][f"compensator.slope_dyn2[{i}]"][k] * DEG for i in (1, 3)]
+            slope = [r["dyn 2 endpoints"][f"compensator.slope_dyn2[{i}]"][k] * RAD_TO_DEG for i in (1, 3)]
             print(f"| {skip} | {s} | {f3(q)} | {f3(x)} | {rms[1]:.3f} | {e.mean():+.3f} | {f3(slope)} |")
             off[skip, s] = {label: scoring.score(rr, "compensator.att_gyro")[:2] for label, rr in r.items()}
     for skip in args.skips:

@@ -27,11 +27,11 @@ import numpy as np
 from gyroalign_components.gyro import analog
 
 from . import calibration, chain, system
-from .scoring import DEG, start_index, vec
+from .scoring import RAD_TO_DEG, start_index, vec
 
 RUNS = (("align_roll", "roll_sin"), ("align_pitch", "pitch_sin"), ("align_yaw", "yaw_sin"))
 AMPLITUDE_DEG = 10.0  # the chapter-4 sine
-AMPLITUDE = AMPLITUDE_DEG / DEG  # rad
+AMPLITUDE = AMPLITUDE_DEG / RAD_TO_DEG  # rad
 SEED = 2001  # gyro seed of the committed alignment (none of the evaluation seeds 1-5)
 STOP_TIME = 60.0  # s per run (5 s rest, 3 s smooth start, 52 s of sine)
 SEED_STRIDE = 10000  # run r of seed s switches the gyro on with seed s + r·SEED_STRIDE
@@ -157,9 +157,10 @@ def report(f: Fit) -> str:
         lines += ["  " + "  ".join(f"{v:+.5f} ± {s:.5f}" for v, s in zip(row, row_se)) for row, row_se in zip(m, se)]
     lines.append("scale-factor error ε: " + ", ".join(f"{e:+.5f} ± {s:.5f}"
                                                       for e, s in zip(f.scale_error, np.diag(f.K_se))))
-    lines += [f"turn-on bias in {name} (°/s): " + ", ".join(f"{v * DEG:+.4f} ± {e * DEG:.4f}" for v, e in zip(b, s))
+    lines += [f"turn-on bias in {name} (°/s): "
+              + ", ".join(f"{v * RAD_TO_DEG:+.4f} ± {e * RAD_TO_DEG:.4f}" for v, e in zip(b, s))
               for (name, _), b, s in zip(RUNS, f.bias, f.bias_se)]
-    lines.append(f"residual SD (°/s): {', '.join(f'{v * DEG:.3f}' for v in f.residual_sd)}; {f.n} samples")
+    lines.append(f"residual SD (°/s): {', '.join(f'{v * RAD_TO_DEG:.3f}' for v in f.residual_sd)}; {f.n} samples")
     return "\n".join(lines)
 
 
@@ -187,7 +188,7 @@ def accuracy(seeds=(1, 2, 3), amplitudes=(2.5, 5.0, 10.0), stop_times=(20.0, 40.
     configs = [(a, stop_times[-1]) for a in amplitudes] + [(amplitudes[-1], t) for t in stop_times[:-1]]
     rows = []
     for a, t in configs:
-        fits = [fit(records(s, a / DEG, t)) for s in seeds]
+        fits = [fit(records(s, a / RAD_TO_DEG, t)) for s in seeds]
         err = np.array([errors(f, K) for f in fits])
         rows.append({"amplitude_deg": a, "stop_time": t, "misalignment_rms": float(err[:, 0].mean()),
                      "scale_rms": float(err[:, 1].mean()),

@@ -201,14 +201,14 @@ def cmd_calibrate(sub) -> None:
     p.add_argument("--output", "-o", type=Path, default=calibration.STATIC, help="the .ssv (default: %(default)s)")
 
     def run(args) -> int:
-        from .scoring import DEG
+        from .scoring import RAD_TO_DEG
 
         if args.runs < 2:
             print("error: --runs must be >= 2 (the calibration's SD needs two)", file=sys.stderr)
             return 2
         cal = static_calibration.calibrate(range(args.first_seed, args.first_seed + args.runs), args.stop_time)
         for label, v in (("bias", cal.bias), ("run-to-run SD", cal.sd), ("standard error", cal.se)):
-            print(f"{label} (x, y, z): {', '.join(f'{x * DEG:.4f}' for x in v)} °/s")
+            print(f"{label} (x, y, z): {', '.join(f'{x * RAD_TO_DEG:.4f}' for x in v)} °/s")
         print(static_calibration.write(cal, args.output))
         return 0
 
@@ -228,7 +228,7 @@ def cmd_align(sub) -> None:
     p.add_argument("--full", type=Path, default=calibration.FULL, help="the .ssv of K^-1")
 
     def run(args) -> int:
-        f = alignment.fit(alignment.records(args.seed, args.amplitude / alignment.DEG, args.stop_time))
+        f = alignment.fit(alignment.records(args.seed, args.amplitude / alignment.RAD_TO_DEG, args.stop_time))
         print(alignment.report(f))
         print(alignment.write(f, "mounting", args.mounting))
         print(alignment.write(f, "full", args.full))

@@ -30,7 +30,7 @@ from gyroalign_components.common.rotation import wrap_angle  # noqa: E402
 from . import alignment, calibration, chain, experiments, master, paths, scoring, ssp_build, system  # noqa: E402
 from .files import temp_beside  # noqa: E402
 from .progress import bar  # noqa: E402
-from .scoring import DEG, TRUTH, start_index, vec  # noqa: E402
+from .scoring import RAD_TO_DEG, TRUTH, start_index, vec  # noqa: E402
 
 RESULTS = paths.results_dir()  # ./results
 GYRO, FK, EKF = "compensator.att_gyro", "platform.att_fk", "fuzzy_ekf.att_est"
@@ -143,7 +143,7 @@ def score(r: np.ndarray, field: str) -> list[dict]:
 
 def rate_stats(r: np.ndarray, field: str) -> tuple[np.ndarray, np.ndarray]:
     """(mean, SD) per axis of ``field`` − true body rate (°/s), from the rise of ``running``."""
-    e = (vec(r, field) - vec(r, "platform.rate_true"))[start_index(r):] * DEG
+    e = (vec(r, field) - vec(r, "platform.rate_true"))[start_index(r):] * RAD_TO_DEG
     return e.mean(axis=0), e.std(axis=0)
 
 
@@ -287,7 +287,7 @@ def _halves(*parts: tuple[str, bool]) -> bool | str:
 
 def _increment_sd(r: np.ndarray) -> np.ndarray:
     """SD per axis of the gyro attitude's sample-to-sample increments from the rise (°): its noise."""
-    return np.std(np.diff(vec(r, GYRO)[start_index(r):], axis=0), axis=0) * DEG
+    return np.std(np.diff(vec(r, GYRO)[start_index(r):], axis=0), axis=0) * RAD_TO_DEG
 
 
 # figure -> (the thesis's words, translated; section; where it is silent and what we chose)
@@ -403,7 +403,7 @@ def _checks(res: dict, sfx: str) -> dict:
 
 def _error_column(r: np.ndarray) -> bool:
     """Draw the error beside the signal when there is motion (it hides the error)."""
-    return float(np.ptp(vec(r, TRUTH)[:, 1])) * DEG > 1.0
+    return float(np.ptp(vec(r, TRUTH)[:, 1])) * RAD_TO_DEG > 1.0
 
 
 def _curves(name: str, kind: str) -> dict:
@@ -419,7 +419,7 @@ def plot(fig_id: str, r: np.ndarray) -> bytes:
     name, kind, title = FIGURES[fig_id]
     t, k0 = r["time"], start_index(r)
     rates = kind.startswith("rate")
-    truth = vec(r, "platform.rate_true" if rates else TRUTH) * DEG
+    truth = vec(r, "platform.rate_true" if rates else TRUTH) * RAD_TO_DEG
     curves = _curves(name, kind)
     err = _error_column(r)
     fig, axs = plt.subplots(3, 2 if err else 1, sharex=True, figsize=(12 if err else 8, 7.5), squeeze=False)
@@ -427,7 +427,7 @@ def plot(fig_id: str, r: np.ndarray) -> bytes:
     for j in range(3):
         ax = axs[j, 0]
         for c, (label, field) in enumerate(curves.items()):
-            y = vec(r, field) * DEG
+            y = vec(r, field) * RAD_TO_DEG
             if rates:
                 m, sd = rate_stats(r, field)
                 stats = f"error mean {m[j]:.3g}, SD {sd[j]:.3g} °/s"
@@ -436,7 +436,7 @@ def plot(fig_id: str, r: np.ndarray) -> bytes:
                 stats = f"drift {s['drift_deg_min']:.3g} °/min, RMS {s['rms_deg']:.3g}°, max {s['max_deg']:.3g}°"
             ax.plot(t, y[:, j], lw=0.7, color=f"C{c}", label=label if err else f"{label}: {stats}")
             if err:
-                e = (y[:, j] - truth[:, j]) if rates else wrap_angle((y[:, j] - truth[:, j]) / DEG) * DEG
+                e = (y[:, j] - truth[:, j]) if rates else wrap_angle((y[:, j] - truth[:, j]) / RAD_TO_DEG) * RAD_TO_DEG
                 axs[j, 1].plot(t, e, lw=0.5 if rates else 0.8, color=f"C{c}", alpha=0.5 if rates else 1.0,
                                label=f"{label}: {stats}")
                 if rates:
@@ -550,7 +550,7 @@ def alignment_md(fit: alignment.Fit, acc: list[dict], res: dict) -> str:
                 se = fit.misalignment_se[i, j]
                 lines.append(f"| M_{AXES[i]}{AXES[j]} | {M[i, j]:+.5f} | {fit.misalignment[i, j]:+.5f} ± {se:.5f} | "
                              f"{(fit.misalignment[i, j] - M[i, j]) / se:+.2f} |")
-    bias = " · ".join(f"{n}: {_v(b * DEG, '°/s')}" for (n, _), b in zip(alignment.RUNS, fit.bias))
+    bias = " · ".join(f"{n}: {_v(b * RAD_TO_DEG, '°/s')}" for (n, _), b in zip(alignment.RUNS, fit.bias))
     acc_lines = ["| amplitude (°) | run (s) | RMS error of M̂ | its mean SE | RMS error of ε̂ | its mean SE |",
                  "|---|---|---|---|---|---|"]
     acc_lines += [f"| {a['amplitude_deg']:g} | {a['stop_time']:g} | {a['misalignment_rms']:.2e} | "
@@ -569,7 +569,7 @@ def alignment_md(fit: alignment.Fit, acc: list[dict], res: dict) -> str:
             "`align_matrix` = (I + M̂)⁻¹, the mounting corrected: the literal runs) and `alignment_full.ssv` "
             "(K̂⁻¹, scale factors too: the improved runs).\n\n"
             f"The fit of the committed alignment (gyro seed {alignment.SEED}, chain; residual SD "
-            f"{_v(fit.residual_sd * DEG, '°/s')}, {fit.n} samples) against the Gyro's true errors:\n\n"
+            f"{_v(fit.residual_sd * RAD_TO_DEG, '°/s')}, {fit.n} samples) against the Gyro's true errors:\n\n"
             + "\n".join(lines) + f"\n\nTurn-on biases of the three runs (one per switch-on): {bias}.\n\n"
             "Accuracy over gyro seeds 1, 2, 3 (chain): it grows with the amplitude and the run length as the "
             "standard error 1/(amplitude·√samples) says.\n\n" + "\n".join(acc_lines)
@@ -608,7 +608,7 @@ def readme(res: dict, rows: list[dict], table: dict, seeds, align: tuple) -> str
         + "\n## Static compensation: offline (thesis) and online\n\n"
         f"Offline: `python -m gyroalign calibrate` (20 rest runs, gyro seeds 1001–1020, 60 s; it prints the "
         f"run-to-run SD and the standard error) wrote `ssp/calibration/static_offline.ssv`, bias_offline = "
-        f"{_v(static * DEG, '°/s')}. Online: the mean over this run's 5 s rest. The offline mean carries the "
+        f"{_v(static * RAD_TO_DEG, '°/s')}. Online: the mean over this run's 5 s rest. The offline mean carries the "
         "turn-on spread of the run it is applied to (0.1 °/s per axis); the online mean carries the rate noise "
         "over 5 s (0.05 °/s/√Hz / √5 s ≈ 0.02 °/s) and the warm-up drift after it. The rows `gyro, static offline` "
         "and `gyro, static online` above compare them over the seeds.\n\n"

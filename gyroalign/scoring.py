@@ -13,7 +13,7 @@ import numpy as np
 
 from gyroalign_components.common.rotation import wrap_angle
 
-DEG = 180.0 / math.pi
+RAD_TO_DEG = 180.0 / math.pi
 TRUTH = "platform.att_true"
 
 
@@ -45,7 +45,7 @@ def ls_slope(t: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def error_stats(t: np.ndarray, est: np.ndarray, truth: np.ndarray) -> Score:
     """Score of the estimate ``est`` (n, 3) against ``truth`` (n, 3), rad, at times t."""
-    e = wrap_angle(est - truth) * DEG
+    e = wrap_angle(est - truth) * RAD_TO_DEG
     return Score(60.0 * ls_slope(t, e), np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0))
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gyroalign import alignment, calibration, chain, static_calibration
-from gyroalign.scoring import DEG
+from gyroalign.scoring import RAD_TO_DEG
 
 QUIET = dict(arw=[0.0] * 3, bias_instability=[0.0] * 3, rrw=[0.0] * 3, emi_amplitude=[0.0] * 3, temp_coeff=[0.0] * 3,
              bias_repeatability=[0.0] * 3)
@@ -42,7 +42,7 @@ def test_fit_recovers_misalignment_and_scale_factor_within_the_tolerance_over_se
         print(f"\nseed {seed}: max |M̂ − M| {np.max(np.abs(dM)):.2e}, max |ε̂ − ε| {np.max(np.abs(de)):.2e}")
         assert np.all(np.abs(dM) <= TOL_M) and np.all(np.abs(de) <= TOL_EPS)
         assert np.all(np.abs(dM) <= 4 * f.misalignment_se[OFF]) and np.all(np.abs(de) <= 4 * np.diag(f.K_se))
-        assert np.all(np.abs(f.residual_sd * DEG - 0.46) < 0.05)  # the ARW at 100 Hz: the model fits
+        assert np.all(np.abs(f.residual_sd * RAD_TO_DEG - 0.46) < 0.05)  # the ARW at 100 Hz: the model fits
 
 
 @pytest.mark.slow
@@ -82,9 +82,9 @@ def test_offline_calibration_is_the_mean_over_switch_ons_and_its_spread_is_the_r
 
     turn_on = np.array([Gyro(seed=s).bias_run for s in cal.seeds])
     # the rest mean sees the run's own bias (+ ARW over 15 s and bias instability: ≈ 0.025 °/s, 1σ)
-    assert np.all(np.abs(cal.per_run - turn_on) < 0.1 / DEG)
+    assert np.all(np.abs(cal.per_run - turn_on) < 0.1 / RAD_TO_DEG)
     assert np.allclose(cal.bias, cal.per_run.mean(axis=0)) and np.allclose(cal.se, cal.sd / math.sqrt(8))
-    assert np.all(np.abs(cal.sd * DEG / 0.1 - 1.0) < 3.0 / math.sqrt(2 * 7))
+    assert np.all(np.abs(cal.sd * RAD_TO_DEG / 0.1 - 1.0) < 3.0 / math.sqrt(2 * 7))
 
 
 def test_calibration_files_round_trip(tmp_path):

@@ -153,7 +153,7 @@ def multisine_rate_error(f, name):
     """RMS (°/s) of the compensated rate against the true body rate, from the rise."""
     r = f.r[name]
     k0 = int(np.flatnonzero(r["motion_profile.running"] > 0.5)[0])
-    e = (vec(r, "compensator.rate_comp") - vec(r, "platform.rate_true"))[k0:] * scoring.DEG
+    e = (vec(r, "compensator.rate_comp") - vec(r, "platform.rate_true"))[k0:] * scoring.RAD_TO_DEG
     return np.sqrt(np.mean(e**2, axis=0))
 
 
