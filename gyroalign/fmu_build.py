@@ -464,10 +464,18 @@ def _fmt(v) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+def _range(p) -> str:
+    """The port's valid range as the table shows it: one range, or one per element."""
+    if p.type in ("Boolean", "String"):
+        return ""
+    texts = [p.range_text(i) for i in range(p.size)]
+    return texts[0] if len(set(texts)) == 1 else "; ".join(texts)
+
+
 def port_table(core_class) -> str:
     """Markdown table of the FMU variables of ``core_class`` (one row per port)."""
-    rows = ["| Variable | Start | Unit | Display unit | Causality | Variability | Description |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| Variable | Start | Unit | Display unit | Range | Causality | Variability | Description |",
+            "|---|---|---|---|---|---|---|---|"]
     for c in ("parameter", "input", "output"):
         for p in core_class.PORTS:
             if p.causality != c:
@@ -478,8 +486,10 @@ def port_table(core_class) -> str:
                 _fmt(starts[0]) if len(set(map(repr, starts))) == 1 else ", ".join(_fmt(s) for s in starts))
             unit = p.unit if p.type == "Real" else ""
             disp = (p.display_unit or p.unit) if p.type == "Real" else ""
+            rng = "" if c == "output" else _range(p)
             desc = p.description + (f" ({', '.join(p.labels)})" if p.labels else "")
-            rows.append(f"| `{name}` | {start} | {unit} | {disp} | {c} | {variability(p)} | {desc.replace('|', '/')} |")
+            rows.append(f"| `{name}` | {start} | {unit} | {disp} | {rng} | {c} | {variability(p)} | "
+                        f"{desc.replace('|', '/')} |")
     return "\n".join(rows)
 
 

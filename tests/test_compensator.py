@@ -126,7 +126,7 @@ def test_quat_norm_over_a_million_steps():
 # -- conversion, static compensation --------------------------------------------------
 
 def test_volts_to_rate_per_axis():
-    comp = Compensator(V_ref=[2.4, 2.5, 2.6], SF=[0.5, 1.0, 2.0], C_comp=[0.1, 0.0, -0.2], static_mode="off")
+    comp = Compensator(v_null=[2.4, 2.5, 2.6], scale_factor=[0.5, 1.0, 2.0], C_comp=[0.1, 0.0, -0.2], static_mode="off")
     y = comp.step(0.0, DT, np.array([2.5, 3.0, 2.0, 0.0]))
     np.testing.assert_allclose(col(y[None], "rate_raw")[0], [(2.5 - 2.4 + 0.1) / 0.5, 0.5, (2.0 - 2.6 - 0.2) / 2.0])
 
@@ -287,7 +287,7 @@ def test_lowpass_off_passes_the_raw_rate_and_integrates_it():
 
 @pytest.mark.parametrize("kw, name", [
     ({"window": 0}, "window"), ({"window": -3}, "window"), ({"zeta": [0.7, 0.0, 0.7]}, "zeta"),
-    ({"omega_n": [-1.0, 1.0, 1.0]}, "omega_n"), ({"SF": [0.7, 0.0, 0.7]}, "SF"),
+    ({"omega_n": [-1.0, 1.0, 1.0]}, "omega_n"), ({"scale_factor": [0.7, 0.0, 0.7]}, "scale_factor"),
     ({"static_mode": "mean"}, "static_mode"), ({"primary_axis": 0}, "primary_axis"),
     ({"primary_axis": 4}, "primary_axis"), ({"dyn2_method": "lsq"}, "dyn2_method"), ({"dyn_skip": -1}, "dyn_skip"),
 ])

@@ -1,7 +1,7 @@
 """Compensator model core: volts → rates → low pass → static/dynamic compensation → attitude.
 
 Per sample, in the thesis's order (§3.2.2 steps 2-5, §4.1):
-    p_raw = (V − V_ref + C_comp)/SF                       (per axis, the thesis's code)
+    p_raw = (V − V_null + C_comp)/S                       (per axis, the thesis's code: V_null = Gyro_Vref, S = SFg)
     p_filt: ÿ + 2ζω_n ẏ + ω_n² y = ω_n² p_raw, one RK4 step (filter.py); p_filt = p_raw if not lowpass
     x      = A·(p_filt − b_static)                        (static compensation, then the alignment A)
     p_comp = x − b_dyn1 − s_dyn2·(t − t̄)                  (compensation.py)
@@ -33,9 +33,11 @@ class Compensator(Core):
     """Gyro volts → compensated body rates and the gyro-only attitude."""
 
     PORTS = (
-        Port("V_ref", "parameter", "Null (zero-rate) voltage Gyro_Vref", unit="V", start=(2.5, 2.5, 2.5),
+        Port("v_null", "parameter", "Null (zero-rate) voltage V_null (the thesis's Gyro_Vref)", unit="V",
+             start=(2.5, 2.5, 2.5),
              min=-10.0, max=10.0, **V3),
-        Port("SF", "parameter", "Scale factor SFg", unit="V/(rad/s)", start=(SF_ADXRS150,) * 3,
+        Port("scale_factor", "parameter", "Scale factor S (the thesis's SFg)", unit="V/(rad/s)",
+             start=(SF_ADXRS150,) * 3,
              min=1e-4, max=10.0, **V3),
         Port("C_comp", "parameter", "Basic compensation voltage Gyro_Comp_g", unit="V", start=(0.0, 0.0, 0.0),
              min=-1.0, max=1.0, **V3),
@@ -84,8 +86,8 @@ class Compensator(Core):
         # ranges of single values: the ports' min/max (checked by Core)
         self.require("static_mode", p["static_mode"] in STATIC_MODES, f"must be one of {', '.join(STATIC_MODES)}")
         self.require("dyn2_method", p["dyn2_method"] in DYN2_METHODS, f"must be one of {', '.join(DYN2_METHODS)}")
-        self._offset = [float(c - v) for c, v in zip(p["C_comp"], p["V_ref"])]
-        self._sf = [float(s) for s in p["SF"]]
+        self._offset = [float(c - v) for c, v in zip(p["C_comp"], p["v_null"])]
+        self._sf = [float(s) for s in p["scale_factor"]]
         self._wn = [float(w) for w in p["omega_n"]]
         self._zeta = [float(z) for z in p["zeta"]]
         self._e0 = tuple(float(v) for v in quat_from_euler(*p["att0"]))
@@ -106,7 +108,7 @@ class Compensator(Core):
         self.y = np.array(raw + raw + comp + [float(a) for a in p["att0"]] + b + [0.0] * 6)
 
     def _rate(self, u) -> list[float]:
-        """p = (V − V_ref + C_comp)/SF per axis."""
+        """p = (V − V_null + C_comp)/S per axis."""
         off, sf = self._offset, self._sf
         return [(u[0] + off[0]) / sf[0], (u[1] + off[1]) / sf[1], (u[2] + off[2]) / sf[2]]
 
