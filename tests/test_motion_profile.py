@@ -74,7 +74,7 @@ def test_multisine_not_periodic_and_in_envelope():
     prof = MotionProfile(scenario="multisine", t_rest=0.0, t_ramp=1.0)
     t = np.arange(0.0, 600.0, 0.05)
     x = prof.pose(t) - prof.work
-    peak = prof.p["multisine_peak"]
+    peak = np.concatenate([prof.p["multisine_position_peak"], prof.p["multisine_attitude_peak"]])
     assert np.all(np.abs(x) <= peak + 1e-15)
     assert np.all(np.max(np.abs(x), axis=0) > 0.5 * peak)  # uses the envelope
     f = prof.table[0]

@@ -43,9 +43,10 @@ class MotionProfile(Core):
         Port("t_rest", "parameter", "rest at the work point before motion (static-calibration window)", "s", 5.0,
              min=0.0, max=3600.0),
         Port("t_ramp", "parameter", "duration of the smooth start", "s", 3.0, min=0.01, max=600.0),
-        Port("multisine_peak", "parameter", "multisine peak offset per axis (envelope)", "1",
-             (0.02, 0.02, 0.02, 5.0 * DEG, 5.0 * DEG, 5.0 * DEG), shape=(6,),
-             labels=("x", "y", "z", "roll", "pitch", "yaw"), min=0.0, max=(0.5,) * 3 + (45.0 * DEG,) * 3),
+        Port("multisine_position_peak", "parameter", "multisine peak position offset (envelope)", "m",
+             (0.02, 0.02, 0.02), shape=(3,), display_unit="mm", labels=("x", "y", "z"), min=0.0, max=0.5),
+        Port("multisine_attitude_peak", "parameter", "multisine peak attitude offset (envelope)", "rad",
+             (5.0 * DEG,) * 3, shape=(3,), display_unit="deg", labels=EULER, min=0.0, max=45.0 * DEG),
         Port("csv_path", "parameter", "recorded motion file for scenario csv (t,x,y,z,roll,pitch,yaw)", "", "",
              type="String"),
         Port("work_position", "parameter", "work point position (= platform home; above the base)", "m",
@@ -76,7 +77,8 @@ class MotionProfile(Core):
             except (OSError, ValueError) as e:
                 raise ParameterError("csv_path", p["csv_path"], str(e)) from None
         elif name == "multisine":
-            self.table = sc.multisine_table(np.random.default_rng(p["seed"]), p["multisine_peak"])
+            peak = np.concatenate([p["multisine_position_peak"], p["multisine_attitude_peak"]])
+            self.table = sc.multisine_table(np.random.default_rng(p["seed"]), peak)
 
     def motion(self, tau: float) -> list[float]:
         """The scenario's offsets m(τ) [x y z φ θ ψ] for τ ≥ 0 (before the smooth start)."""

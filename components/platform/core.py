@@ -75,7 +75,8 @@ class Platform(Core):
              (0.03, 0.03, 0.03), shape=(3,), labels=EULER, min=1e-3, max=10.0),
         Port("mode_axes", "parameter", "Z-Y-X angles of the structural modes' axes from the body axes", "rad",
              MODE_AXES, shape=(3,), display_unit="deg", labels=EULER, min=-math.pi, max=math.pi),
-        Port("fk_tol", "parameter", "FK Newton tolerance on the step (m, rad)", "1", 1e-10, min=1e-15, max=1e-3),
+        Port("fk_tol", "parameter", "FK Newton tolerance: the largest element of a step, compared in SI units "
+             "(metres for x, y, z, radians for the angles)", "1", 1e-10, min=1e-15, max=1e-3),
         Port("fk_max_iter", "parameter", "FK Newton iteration limit", "", 20, type="Integer", min=1, max=1000),
         Port("fk_jacobian_step", "parameter", "FK forward-difference step of the numerical Jacobian", "1", 1e-7,
              min=1e-12, max=1e-3),
@@ -93,7 +94,7 @@ class Platform(Core):
              display_unit="mm", labels=("x", "y", "z")),
         Port("att_true", "output", "true plate attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg", labels=EULER),
-        Port("rate_true", "output", "true body rates p q r, the mean over the step (they integrate to att_true)",
+        Port("rate_true", "output", "true body rate, the mean over the step (it integrates to att_true)",
              "rad/s", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg/s", labels=("p", "q", "r")),
         Port("pos_fk", "output", "plate position by forward kinematics of the joints fk_source names", "m",
