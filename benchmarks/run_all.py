@@ -8,7 +8,8 @@ Per round (``--rounds``, the measurements interleaved, so a change of the machin
 - the 60 s pitch-sine system: the monolithic chain; our master (a loaded ``master.System``) Gauss-Seidel on
   the uniform clock, Gauss-Seidel on libcosim's nanosecond clock (``time_grid="ns"``), Jacobi; OSP libcosim
   (libcosimpy, in process) on the same .ssp, its set-up (``from_ssp_file``) apart from its steps; our
-  set-up (``master.simulate`` to stop time 0: read the .ssp, unpack, load, instantiate, initialise);
+  set-up (``master.simulate`` to stop time 0: read the .ssp, unpack, load, instantiate, initialise) and
+  that of a loaded ``master.System`` (instantiate, initialise: what a batch worker pays per run);
 - with ``--hour-rounds`` of them: a 1 h run in a child process (``master.simulate(..., output=CSV)``):
   wall, CPU and peak memory (the child's maximum RSS).
 
@@ -86,6 +87,61 @@ def hour_run(ssp: Path, stop_time: float) -> dict:
                 "csv": out.stat().st_size / 2**20, "sim": float(p.stdout.read())}
 
 
+def per_call_us(f, n: int = 20000) -> float:
+    """Mean CPU µs of one call of f() over n calls."""
+    c = time.process_time()
+    for _ in range(n):
+        f()
+    return (time.process_time() - c) / n * 1e6
+
+
+def platform_floor(params: dict, u: np.ndarray) -> dict:
+    """What one Platform step is made of: Newton iterations (residual evaluations) and linearisations
+    per step of the two solves (truth, FK) over ``u``, and the CPU µs of each primitive at a typical
+    pose: one iteration (Φ, ΔX = Φ_X⁻¹Φ, its size), one linearisation (analytic Φ_X and its inverse), the IK."""
+    from gyroalign_components.platform import kinematics as kin
+
+    core = system.core_class("platform")(**params.get("platform", {}))
+    count = {"truth": [0, 0], "fk": [0, 0]}  # [iterations, linearisations]
+    for which, c in count.items():
+        fk = getattr(core, which)
+        solve, linearise = fk.solve, fk.linearise
+
+        def counted_solve(q, X0, solve=solve, c=c):
+            X, it, ok = solve(q, X0)
+            c[0] += it
+            return X, it, ok
+
+        def counted_linearise(X, q, linearise=linearise, c=c):
+            c[1] += 1
+            linearise(X, q)
+
+        fk.solve, fk.linearise = counted_solve, counted_linearise
+    for k, x in enumerate(u.tolist()):
+        core.step(k * system.DT, system.DT, x)
+    g, X = core.nominal, [0.001, -0.002, 0.5, 0.02, 0.05, -0.01]
+    q = kin.inverse_kinematics(g, X)
+    J_inv = kin.inverse(kin.jacobian_analytic(g, X, q))
+    out = {f"{w}_{k}": v / len(u) for w, (i, j) in count.items() for k, v in (("iter", i), ("lin", j))}
+    out["iteration"] = per_call_us(lambda: kin.size(kin.times(J_inv, kin.residual(g, X, q))))
+    out["linearisation"] = per_call_us(lambda: kin.inverse(kin.jacobian_analytic(g, X, q)))
+    out["ik"] = per_call_us(lambda: kin.inverse_kinematics(g, X))
+    a, b, v = 1.1, 2.2, np.array([1.0, 2.0, 3.0])
+    out["flop"] = per_call_us(lambda: a * b + a) - per_call_us(lambda: a)  # one multiply-add, call cost removed
+    out["numpy"] = per_call_us(lambda: v.sum())
+    return out
+
+
+def fmi_floor(sim: master.System) -> dict:
+    """Foreign calls per step of our master (memmoves, fmi2Set/Get, fmi2DoStep) and the CPU µs of one
+    (a ctypes call of memmove, 8 bytes)."""
+    steppers = master._steppers(sim.instances, master._plan(sim.instances, sim.feeds, None), 2, "gauss-seidel")
+    buf = np.zeros(2)
+    a = buf.ctypes.data
+    return {"calls": sum(len(s.copies) + len(s.sets) + len(s.gets) + 1 for s in steppers),
+            "call": per_call_us(lambda: master._MEMMOVE(a, a + 8, 8))}
+
+
 def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fmus: Path, first: bool) -> dict:
     """Every measurement once; {name: value}."""
     n = int(round(T / system.DT))
@@ -102,6 +158,9 @@ def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fm
             T, master=how, progress=False, time_grid=grid))
     (m["cosim_setup"], m["cosim_setup_cpu"]), (m["cosim"], m["cosim_cpu"]) = libcosim(ssp, n)
     _, m["setup"], m["setup_cpu"] = timed(lambda: master.simulate(ssp, stop_time=0.0, progress=False))
+    _, m["warm"], m["warm_cpu"] = timed(lambda: sim.simulate(0.0, progress=False))
+    for k, v in {**platform_floor(params, u["platform"]), **fmi_floor(sim)}.items():
+        m[f"floor.{k}"] = v
     if first:
         m["same_chain"] = all(np.array_equal(ref[f], out["gs"][f]) for f in ref.dtype.names)
         m["same_ns"] = all(np.array_equal(out["gs"][f], out["ns"][f]) for f in ref.dtype.names if f != "time")
@@ -152,7 +211,8 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
             ("our master, Jacobi, uniform clock", "jacobi", True),
             ("OSP libcosim (Jacobi, ns clock), its steps", "cosim", True),
             ("OSP libcosim, its set-up (from_ssp_file)", "cosim_setup", False),
-            ("our set-up (read .ssp, unpack, load, instantiate, initialise)", "setup", False))
+            ("our set-up (read .ssp, unpack, load, instantiate, initialise)", "setup", False),
+            ("our set-up of a loaded master.System (instantiate, initialise)", "warm", False))
     for label, k, run in rows:
         lines.append(f"| {label} | {spread(col[k])} | {spread(col[k + '_cpu'])} | "
                      + (f"{spread(us[k + '_cpu'], '{:.1f}')} | {spread([T / x for x in col[k]], '{:.1f}')} |"
@@ -175,6 +235,26 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
         f"- target 100× real time (≤ {T / 100:g} s): co-simulation {spread(col['gs'])} s wall",
         f"- bit for bit (first round): co-simulation = chain {one['same_chain']}; ns clock = uniform clock "
         f"{one['same_ns']} (libcosim = our Jacobi: tests/test_master.py)",
+    ]
+    f = {k.removeprefix("floor."): v for k, v in col.items() if k.startswith("floor.")}
+    newton = [(a + b) * c + (d + e) * g for a, b, c, d, e, g in
+              zip(f["truth_iter"], f["fk_iter"], f["iteration"], f["truth_lin"], f["fk_lin"], f["linearisation"])]
+    fmi = [a * b for a, b in zip(f["calls"], f["call"])]
+    lines += [
+        "",
+        "### Floors: what a step is made of (CPU µs)",
+        "",
+        f"- Platform, per step: {spread(f['truth_iter'], '{:.2f}')} Newton iterations of the real mechanism "
+        f"(tolerance 1e-13) and {spread(f['fk_iter'], '{:.2f}')} of the FK, {spread(f['truth_lin'], '{:.2f}')} + "
+        f"{spread(f['fk_lin'], '{:.3f}')} linearisations (analytic Φ_X and its inverse: the truth's at every "
+        f"solution, for the rate of eq. 2.8). One iteration (Φ, Φ_X⁻¹Φ, its size) {spread(f['iteration'])} µs, "
+        f"one linearisation {spread(f['linearisation'])} µs, the IK {spread(f['ik'])} µs: the solves alone "
+        f"{spread(newton)} µs of the core's {spread(col['core_cpu.platform'])} µs.",
+        f"- Plain Python: one float multiply-add {spread(f['flop'], '{:.3f}')} µs; one numpy call on 3 elements "
+        f"(ndarray.sum) {spread(f['numpy'], '{:.2f}')} µs. An iteration is about 150 float operations.",
+        f"- FMI: our master makes {f['calls'][0]:.0f} foreign calls per step (memmoves of the wiring, "
+        f"fmi2Set/GetXXX per type and FMU, fmi2DoStep), {spread(f['call'], '{:.2f}')} µs each through ctypes: "
+        f"{spread(fmi, '{:.0f}')} µs per step before any Python of the FMUs runs.",
     ]
     if hours:
         h = {k: [x[k] for x in hours] for k in hours[0]}
