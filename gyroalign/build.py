@@ -1,6 +1,6 @@
 """The one build: components → FMUs, the system → SSP archives (``gyroalign build`` and
-``python build_fmus.py`` both call ``build_system``); and ``write_docs``, which regenerates
-the generated parts of tracked files (README port tables, ssp/) — a build never touches them.
+``python build_fmus.py`` both call ``build_system``). A build writes nothing outside its
+folder (gyroalign.docs regenerates the generated parts of tracked files).
 
 ``build_system(out)``: ``out/fmus/<Model>.fmu`` for every component (fmu_build.build_fmu, staged
 in ``out/fmu_src``), the SSD and SSV sources generated into ``out/ssp_src`` and packed with the
@@ -34,23 +34,6 @@ def build_system(out: Path, only=None) -> Path:
         ssp_build.write_ssp_sources(out / "ssp_src")
         ssp_build.pack(out / "fmus", out / "ssp", out / "ssp_src")
     return out / "ssp"
-
-
-SOURCE_ROOT = paths.components_dir().parent  # the source checkout (components/, ssp/)
-
-
-def write_docs(root: Path = SOURCE_ROOT) -> list[Path]:
-    """Regenerate the generated parts of the source tree ``root``: each component README's port
-    table and ssp/ (the .ssd and every .ssv); returns the files that changed."""
-    changed = []
-    for name in system.COMPONENTS:
-        readme = Path(root) / "components" / name / "README.md"
-        if fmu_build.update_readme(readme, system.core_class(name)):
-            changed.append(readme)
-    stale = set(ssp_build.stale_files(Path(root) / "ssp"))
-    changed += [p for p in ssp_build.write_ssp_sources(Path(root) / "ssp") if p.relative_to(Path(root) / "ssp")
-                .as_posix() in stale]
-    return changed
 
 
 def main(argv=None) -> int:

@@ -271,9 +271,9 @@ def cmd_docs(sub) -> None:
     p = sub.add_parser("docs", help="regenerate the README port tables and ssp/ from the port declarations")
 
     def run(args) -> int:
-        from . import build
+        from . import docs
 
-        for f in build.write_docs():
+        for f in docs.write_docs():
             print(f"rewrote {f}")
         return 0
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from gyroalign_components.common import ports as _ports
 
-from . import experiments, fmu_build, paths, system
+from . import experiments, paths, system, units
 from .files import atomic_write, replacing
 
 SSP_DIR = paths.components_dir().parent / "ssp"  # the generated, committed sources (a source checkout)
@@ -42,10 +42,10 @@ def _q(prefix: str, tag: str) -> str:
 
 def base_unit(unit: str) -> tuple[dict, float]:
     """Integer base-unit exponents and factor of a unit (the FMU build's parser)."""
-    factor, dims = fmu_build.parse_unit(unit)
+    factor, dims = units.parse_unit(unit)
     if any(e.denominator != 1 for e in dims.values()):
         raise ValueError(f"unit {unit!r}: non-integer exponent, not expressible in an SSD BaseUnit")
-    return {k: int(dims.get(k, 0)) for k in fmu_build.BASE}, factor
+    return {k: int(dims.get(k, 0)) for k in units.BASE}, factor
 
 
 def fmu_filename(component: str) -> str:

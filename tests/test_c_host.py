@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from gyroalign import build, fmu_build, system, validate
+from gyroalign import bridge, build, system, validate
 
 HERE = Path(__file__).parent
 NAMES = list(system.COMPONENTS)
@@ -29,7 +29,7 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler: the FMUs carr
 def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("build")
     paths = dict(zip(NAMES, build.build_fmus(out)))
-    assert all(fmu_build.has_bridge(p) for p in paths.values())
+    assert all(bridge.has_bridge(p) for p in paths.values())
     return paths
 
 

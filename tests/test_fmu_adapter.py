@@ -18,8 +18,9 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from gyroalign import fmu_build
+from gyroalign import bridge, fmu_build
 from gyroalign.validate import FmuRunner, run_core, run_fmu
+from gyroalign_components.common.fmu_adapter import INIT_ERROR
 
 HERE = Path(__file__).parent
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
@@ -179,7 +180,7 @@ NO_SHIM = "built without the linux64 FMI bridge (no C compiler, or not Linux): f
                                                ("mode", "spin", "parameter mode='spin'")])
 def test_invalid_parameter_returns_error(toy, name, value, text):
     fmu, cls = toy
-    if not fmu_build.has_bridge(fmu):
+    if not bridge.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     log = Log()
     r = FmuRunner(fmu, logger=log)
@@ -188,7 +189,7 @@ def test_invalid_parameter_returns_error(toy, name, value, text):
             _init(r, {name: value})
         assert e.value.function == "fmi2ExitInitializationMode" and e.value.status == 3  # fmi2Error
         assert len(log.find(3, text)) == 1, log.records  # logged once, with status fmi2Error
-        assert r.fmu.getInteger([r.vars[fmu_build.INIT_ERROR].valueReference]) == [1]
+        assert r.fmu.getInteger([r.vars[INIT_ERROR].valueReference]) == [1]
         with pytest.raises(FMICallException) as e:  # a host that steps anyway: refused (error state)
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
         assert e.value.status == 3 and log.find(3, "fmi2DoStep is not allowed in state 'error'"), log.records
@@ -202,7 +203,7 @@ def test_errors_reach_the_logger_with_debug_logging_off(toy):
     """FMI's loggingOn is about debug messages: with it off (fmpy's default) the bridge still forwards
     warnings, discards and errors (pythonfmu alone drops every message then)."""
     fmu, _ = toy
-    if not fmu_build.has_bridge(fmu):
+    if not bridge.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     log = Log()
     r = FmuRunner(fmu, logger=log, logging_on=False)
@@ -226,7 +227,7 @@ def test_errors_reach_the_logger_with_debug_logging_off(toy):
 
 def test_reset_after_invalid_parameter_and_initialise_again(toy):
     fmu, cls = toy
-    if not fmu_build.has_bridge(fmu):
+    if not bridge.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     u = _inputs(41, seed=9)
     r = FmuRunner(fmu)
@@ -235,7 +236,7 @@ def test_reset_after_invalid_parameter_and_initialise_again(toy):
             _init(r, {"gain": 0.0})
         assert e.value.status == 3
         r.fmu.reset()
-        flag = r.vars[fmu_build.INIT_ERROR].valueReference
+        flag = r.vars[INIT_ERROR].valueReference
         assert r.fmu.getInteger([flag]) == [0]
         _init(r, {"gain": 0.5})  # fmi2OK now
         assert r.fmu.getInteger([flag]) == [0]
@@ -252,7 +253,7 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
     src = _toy_source(tmp_path / "src", "toy", 1)
     with pytest.warns(UserWarning, match="no C compiler found .'no-such-cc'"):
         fmu = fmu_build.build_fmu("toy", "Toy", tmp_path / "out", tmp_path / "work", src)
-    assert not fmu_build.has_bridge(fmu) and validate_fmu(str(fmu)) == []
+    assert not bridge.has_bridge(fmu) and validate_fmu(str(fmu)) == []
     with zipfile.ZipFile(fmu) as z:
         assert z.read("binaries/linux64/Toy.so") == (Path(pythonfmu.__file__).parent / "resources" / "binaries" /
                                                       "linux64" / "libpythonfmu-export.so").read_bytes()
@@ -261,7 +262,7 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
     try:
         _init(r, {"gain": -1.0})  # fmi2OK: the stock wrapper ignores the adapter's verdict
         assert log.find(3, "parameter gain=-1.0: must be > 0"), log.records
-        assert r.fmu.getInteger([r.vars[fmu_build.INIT_ERROR].valueReference]) == [1]
+        assert r.fmu.getInteger([r.vars[INIT_ERROR].valueReference]) == [1]
         with pytest.raises(FMICallException) as e:
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
         assert e.value.status == 2
@@ -271,7 +272,7 @@ def test_build_without_compiler_keeps_the_stock_binary(tmp_path, monkeypatch):
 
 def test_binary_exports_every_fmi2_function(toy, tmp_path):
     fmu, _ = toy
-    if not fmu_build.has_bridge(fmu):
+    if not bridge.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
@@ -284,7 +285,7 @@ def test_binary_exports_every_fmi2_function(toy, tmp_path):
 
 def test_loader_without_the_bridge_fails_instantiate_with_a_message(toy, tmp_path):
     fmu, _ = toy
-    if not fmu_build.has_bridge(fmu):
+    if not bridge.has_bridge(fmu):
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
@@ -326,7 +327,7 @@ def test_wrong_access_is_an_error_naming_the_variable(toy):
         _init(r)
         cases = [(r.fmu.setReal, "gain", 9.0, "parameter gain is fixed"),
                  (r.fmu.setReal, "y[1]", 9.0, "output y[1] cannot be set"),
-                 (r.fmu.setInteger, fmu_build.INIT_ERROR, 1, "local _init_error cannot be set"),
+                 (r.fmu.setInteger, INIT_ERROR, 1, "local _init_error cannot be set"),
                  (r.fmu.getReal, "seed", None, "is not a Real variable")]
         for f, name, value, text in cases:
             with pytest.raises(FMICallException) as e:

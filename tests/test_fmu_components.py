@@ -15,7 +15,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from gyroalign import build, fmu_build, system, validate
+from gyroalign import bridge, build, docs, fmu_build, system, validate
 from gyroalign.validate import FmuRunner, run_core, run_fmu
 
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
@@ -136,7 +136,7 @@ def test_reset(fmus, name):
 def test_invalid_parameter_returns_error(fmus, name):
     """fmi2ExitInitializationMode -> fmi2Error (the linux64 bridge), the log names the
     parameter and value, a step is refused (error state), the instance frees and a fresh one runs."""
-    if not fmu_build.has_bridge(fmus[name]):
+    if not bridge.has_bridge(fmus[name]):
         pytest.skip("built without the linux64 FMI bridge (no C compiler): fmi2ExitInitializationMode returns fmi2OK")
     cls = system.core_class(name)
     p = next(p for p in cls.PORTS if p.causality == "parameter" and p.type == "Real")
@@ -217,14 +217,14 @@ def test_all_five_fmus_in_one_process_interleaved(fmus):
 @pytest.mark.parametrize("name", NAMES)
 def test_readme_port_table_is_generated_from_ports(name):
     cls = system.core_class(name)
-    table = fmu_build.port_table(cls)
+    table = docs.port_table(cls)
     rows = table.splitlines()[2:]
     assert len(rows) == len(cls.PORTS)
     for p in cls.PORTS:
         row = next(r for r in rows if r.startswith(f"| `{p.name}"))
         assert f"| {p.causality} |" in row and (p.type != "Real" or f"| {p.unit} |" in row)
     readme = fmu_build.COMPONENTS_DIR / name / "README.md"
-    if readme.exists() and fmu_build.MARK_BEGIN in readme.read_text():
+    if readme.exists() and docs.MARK_BEGIN in readme.read_text():
         assert table in readme.read_text(), "README port table is stale: run gyroalign docs"
 
 

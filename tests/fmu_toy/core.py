@@ -41,6 +41,7 @@ class Toy(Core):
 
     def step(self, t, dt, u):
         self.check_inputs(u)
+        u = np.asarray(u, dtype=float)  # the adapter passes a list
         running = u[3] > 0.5
         hold = self.p["mode"] == "hold" or not running
         noise = self.p["sigma"] * self.rng.standard_normal(3)
