@@ -565,7 +565,7 @@ def alignment_md(fit: alignment.Fit, acc: list[dict], res: dict) -> str:
             "mounting position until the P, Q, R coupling is lowest”. The thesis gives no numbers and does it by "
             "re-mounting; here `python -m gyroalign align` runs a roll, a pitch and a yaw sine (10°, 3 s, 60 s "
             "each, three switch-ons), fits the gyro's rates to the platform's known body rates by least squares "
-            "(gyroalign/alignment.py) and writes `ssp/calibration/alignment_mounting.ssv` (the compensator's "
+            "(gyroalign/alignment.py) and writes `gyroalign/calibrations/alignment_mounting.ssv` (the compensator's "
             "`align_matrix` = (I + M̂)⁻¹, the mounting corrected: the literal runs) and `alignment_full.ssv` "
             "(K̂⁻¹, scale factors too: the improved runs).\n\n"
             f"The fit of the committed alignment (gyro seed {alignment.SEED}, chain; residual SD "
@@ -607,7 +607,7 @@ def readme(res: dict, rows: list[dict], table: dict, seeds, align: tuple) -> str
         + seed_md(table)
         + "\n## Static compensation: offline (thesis) and online\n\n"
         f"Offline: `python -m gyroalign calibrate` (20 rest runs, gyro seeds 1001–1020, 60 s; it prints the "
-        f"run-to-run SD and the standard error) wrote `ssp/calibration/static_offline.ssv`, bias_offline = "
+        f"run-to-run SD and the standard error) wrote `gyroalign/calibrations/static_offline.ssv`, bias_offline = "
         f"{_v(static * RAD_TO_DEG, '°/s')}. Online: the mean over this run's 5 s rest. The offline mean carries the "
         "turn-on spread of the run it is applied to (0.1 °/s per axis); the online mean carries the rate noise "
         "over 5 s (0.05 °/s/√Hz / √5 s ≈ 0.02 °/s) and the warm-up drift after it. The rows `gyro, static offline` "
