@@ -67,6 +67,13 @@ def _decode(x):
     return float(x) if x in ("nan", "inf", "-inf") else x
 
 
+def _beyond(p, i: int, values: list) -> list:
+    """``values`` and, for each bound of element ``i`` of port ``p``, the float just beyond it."""
+    lo, hi = p.bounds(i)
+    return values + ([] if lo is None else [math.nextafter(float(lo), -math.inf)]) + \
+        ([] if hi is None else [math.nextafter(float(hi), math.inf)])
+
+
 def parameter_cases(name: str) -> list[Case]:
     """The parameter cases of component ``name``, from its PORTS."""
     cls = system.core_class(name)
@@ -82,9 +89,7 @@ def parameter_cases(name: str) -> list[Case]:
                 out += [Case(name, "parameter", n, v, "ok-or-named-error") for v in ("%s%s%s%n", "no such value")]
                 continue
             lo, hi = p.bounds(i)
-            values = [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308]
-            values += [] if lo is None else [math.nextafter(float(lo), -math.inf)]
-            values += [] if hi is None else [math.nextafter(float(hi), math.inf)]
+            values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
             if p.type == "Integer":
                 values = [v for v in values if math.isfinite(v)]
                 values = sorted({int(math.floor(v)) if v != 1e308 else 2**31 - 1 for v in values}
@@ -108,10 +113,7 @@ def input_cases(name: str) -> list[Case]:
             if p.type == "Boolean":
                 out += [Case(name, "input", n, v, "discard") for v in (2, -1, 7)]
                 continue
-            lo, hi = p.bounds(i)
-            values = [math.nan, math.inf, -math.inf, 1e308]
-            values += [] if lo is None else [math.nextafter(float(lo), -math.inf)]
-            values += [] if hi is None else [math.nextafter(float(hi), math.inf)]
+            values = _beyond(p, i, [math.nan, math.inf, -math.inf, 1e308])
             out += [Case(name, "input", n, _encode(float(v)), "discard") for v in values]
     return out
 

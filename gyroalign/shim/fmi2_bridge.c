@@ -434,51 +434,45 @@ static fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, f
     return s;
 }
 
+/* a life-cycle call, allowed only in state ``from``: slave.<method>(Py_BuildValue(fmt, ...)), then
+ * state ``to`` on success (the error state on fmi2Error) */
+static fmi2Status transition(Instance *x, State from, State to, const char *fn, const char *method,
+                             const char *fmt, ...)
+{
+    if (x->state != from)
+        return refuse(x, fn);
+    va_list ap;
+    va_start(ap, fmt);
+    PyGILState_STATE g = PyGILState_Ensure();
+    fmi2Status s = call(x, method, Py_VaBuildValue(fmt, ap));
+    PyGILState_Release(g);
+    va_end(ap);
+    return settle(x, s, to);
+}
+
 static fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    INSTANCE;
-    if (!ALLOWED(S_INSTANTIATED))
-        return refuse(x, "fmi2EnterInitializationMode");
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = call(x, "enter_initialization_mode", PyTuple_New(0));
-    PyGILState_Release(g);
-    return settle(x, s, S_INIT);
+    return transition(c, S_INSTANTIATED, S_INIT, "fmi2EnterInitializationMode", "enter_initialization_mode", "()");
 }
 
 static fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    INSTANCE;
-    if (!ALLOWED(S_INIT))
-        return refuse(x, "fmi2ExitInitializationMode");
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = call(x, "_exit_init", PyTuple_New(0));
-    PyGILState_Release(g);
-    return settle(x, s, S_STEP);
+    return transition(c, S_INIT, S_STEP, "fmi2ExitInitializationMode", "_exit_init", "()");
 }
 
 static fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
     INSTANCE;
     (void)noSetPrior;
-    if (!ALLOWED(S_STEP))
-        return refuse(x, "fmi2DoStep");
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = call(x, "_step", Py_BuildValue("(dd)", t, h));
-    PyGILState_Release(g);
+    fmi2Status s = transition(x, S_STEP, S_STEP, "fmi2DoStep", "_step", "(dd)", t, h);
     if (s <= fmi2Warning)
         x->time = t + h;
-    return settle(x, s, S_STEP);
+    return s;
 }
 
 static fmi2Status fmi2Terminate(fmi2Component c)
 {
-    INSTANCE;
-    if (!ALLOWED(S_STEP))
-        return refuse(x, "fmi2Terminate");
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = call(x, "terminate", PyTuple_New(0));
-    PyGILState_Release(g);
-    return settle(x, s, S_TERMINATED);
+    return transition(c, S_STEP, S_TERMINATED, "fmi2Terminate", "terminate", "()");
 }
 
 static fmi2Status fmi2Reset(fmi2Component c)
