@@ -263,3 +263,19 @@ def test_fmpy_cycles_keep_no_memory_and_exit_cleanly(fmus, tmp_path):
     codes = [subprocess.run([sys.executable, str(script), str(fmus["platform"]), "1", "1"], capture_output=True,
                             timeout=300).returncode for _ in range(20)]
     assert codes == [0] * 20
+
+
+def test_fmpy_simulate_fmu_clock_gives_the_reference_bits(fmus):
+    """fmpy's simulate_fmu steps h = t_(k+1) − t_k, not 0.01 in the last bit on most steps; the
+    FMU counts its own samples, so the outputs equal the reference (MotionProfile: no inputs)."""
+    from fmpy import simulate_fmu
+
+    name = "motion_profile"
+    cls = system.core_class(name)
+    ref = validate.read_reference(validate.reference_path(name), cls)
+    r = simulate_fmu(str(fmus[name]), stop_time=float(ref.time[-1]), output_interval=system.DT,
+                     start_values=validate.scalar_params(name, validate.reference_params(name)),
+                     output=cls.output_names())
+    assert np.sum(np.diff(r["time"]) != system.DT) > len(r) // 2  # the clock is not uniform in the last bit
+    y = np.column_stack([r[n] for n in cls.output_names()]).astype(float)
+    assert validate.differences(ref.output_names, ref.time, ref.y, y) == []
