@@ -292,6 +292,9 @@ def _cosim(task):
     from . import master
 
     scenario, seeds, run, oracle_ekf, ssp = task
+    done = _cached(WORK / "cache", scenario, seeds, run)
+    if done.exists():  # another study process has run it
+        return pickle.loads(done.read_bytes())
     if _SYSTEM is None:
         _SYSTEM = master.System(ssp)
     rec = (["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
@@ -303,10 +306,12 @@ def _cosim(task):
         series = {f: vec(r, f) for f in ("platform.att_true", "platform.att_fk", "fuzzy_ekf.att_est")}
         series["time"] = r["time"]
     bias = bias_check(r) if run == "bias_kf" else None
-    return (scenario, tuple(seeds), run), scores(r, run, oracle_ekf), bias, series
+    result = (scenario, tuple(seeds), run), scores(r, run, oracle_ekf), bias, series
+    atomic_write(done, pickle.dumps(result))
+    return result
 
 
-def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print) -> dict:
+def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print, order=None) -> dict:
     """Build the system, find the oracles, co-simulate every run, seed pair by seed pair; each result
     is kept in WORK/cache (a rerun resumes; ``collect`` reads what is there). Returns ``collect``."""
     t0 = time.perf_counter()
@@ -320,11 +325,9 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
             (cache / f"oracle_{s}.pickle").write_bytes(pickle.dumps(o))
         oracles = {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios}
         log(f"oracles ({ORACLE_SEEDS} seed pair, chain) at {time.perf_counter() - t0:.0f} s")
-        tasks = [(s, seed, run, oracles[s], ssp) for seed in seeds for s in scenarios for run in COSIM
+        tasks = [(s, seed, run, oracles[s], ssp) for seed in (order or seeds) for s in scenarios for run in COSIM
                  if not _cached(cache, s, seed, run).exists()]
-        for n, result in enumerate(pool.map(_cosim, tasks), 1):
-            (s, seed, run), *_ = result
-            _cached(cache, s, seed, run).write_bytes(pickle.dumps(result))
+        for n, _ in enumerate(pool.map(_cosim, tasks), 1):
             if n % 10 == 0 or n == len(tasks):
                 log(f"{n}/{len(tasks)} co-simulations, {time.perf_counter() - t0:.0f} s")
         jobs = [(s, sd) for s in RAW_BIAS[0] for sd in seeds[:RAW_BIAS[1]] if not _raw_bias_file(cache, s, sd).exists()]
@@ -531,6 +534,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--report-only", action="store_true", help="write the report from the cached runs")
+    ap.add_argument("--reverse", action="store_true", help="run the seed pairs last first (a second process "
+                    "sharing the cache)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     if args.tune:
@@ -543,7 +548,8 @@ def main(argv=None) -> int:
     if args.report_only:
         raw = collect(seeds, scenarios)
     else:
-        raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True))
+        raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True),
+                       order=seeds[::-1] if args.reverse else None)
     raw["wall"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out / "estimators.md", report(raw))
