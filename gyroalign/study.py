@@ -311,13 +311,14 @@ def _cosim(task):
     return result
 
 
-def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print, order=None) -> dict:
+def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print, order=None,
+             rebuild: bool = True) -> dict:
     """Build the system, find the oracles, co-simulate every run, seed pair by seed pair; each result
     is kept in WORK/cache (a rerun resumes; ``collect`` reads what is there). Returns ``collect``."""
     t0 = time.perf_counter()
     cache = WORK / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    ssp = build.build_system(WORK / "system") / f"{experiments.DEFAULT}.ssp"
+    ssp = (build.build_system(WORK / "system") if rebuild else WORK / "system" / "ssp") / f"{experiments.DEFAULT}.ssp"
     log(f"system built in {time.perf_counter() - t0:.0f} s")
     with ProcessPoolExecutor(workers) as pool:
         todo = [s for s in scenarios if not (cache / f"oracle_{s}.pickle").exists()]
@@ -534,6 +535,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--report-only", action="store_true", help="write the report from the cached runs")
+    ap.add_argument("--reuse-build", action="store_true", help="use the FMUs already built in build/study")
     ap.add_argument("--reverse", action="store_true", help="run the seed pairs last first (a second process "
                     "sharing the cache)")
     ap.add_argument("--out", type=Path, default=RESULTS)
@@ -549,7 +551,7 @@ def main(argv=None) -> int:
         raw = collect(seeds, scenarios)
     else:
         raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True),
-                       order=seeds[::-1] if args.reverse else None)
+                       order=seeds[::-1] if args.reverse else None, rebuild=not args.reuse_build)
     raw["wall"] = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out / "estimators.md", report(raw))
