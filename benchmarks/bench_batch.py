@@ -8,12 +8,13 @@
   CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
   the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows;
 - with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the default
-  cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker.
+  cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker; ``--budget``
+  stops it after so many minutes (at the end of a 50-run chunk) and projects the wall time of all N.
 
 The load average is printed before and after each part (a shared machine). ``--write FILE`` puts the
 output into FILE's "## Batch simulations" section (other sections untouched).
 
-    python benchmarks/bench_batch.py [--stop-time 60] [--runs 3] [--repeat 3] [--monte-carlo 1000]
+    python benchmarks/bench_batch.py [--stop-time 60] [--runs 3] [--repeat 3] [--monte-carlo 1000 [--budget MIN]]
                                      [--write results/benchmarks.md]
 """
 from __future__ import annotations
@@ -121,22 +122,29 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
 
 
-def monte_carlo(ssp: Path, stop_time: float, n: int) -> None:
+def monte_carlo(ssp: Path, stop_time: float, n: int, budget: float | None, chunk: int = 50) -> None:
+    """The first ``n`` seeds, in chunks of ``chunk`` runs into one folder on one cluster (a chunk resumes
+    the batch: its workers keep their loaded systems); no new chunk once ``budget`` s have passed."""
     runs = batch.plan(ssp, seeds=range(1, n + 1), stop_time=stop_time)
     workers = batch.default_workers()
     with tempfile.TemporaryDirectory() as out, batch.client() as c:
         cpu0 = sum(c.run(cpu_seconds).values())
         t = time.perf_counter()
-        table = batch.run(runs, out, scheduler=c.cluster.scheduler_address, show_progress=True)
+        done = 0
+        while done < n and (budget is None or time.perf_counter() - t < budget):
+            done = min(done + chunk, n)
+            table = batch.run(runs[:done], out, scheduler=c.cluster.scheduler_address, show_progress=True)
         wall = time.perf_counter() - t
         cpu = sum(c.run(cpu_seconds).values()) - cpu0
         rss = sorted(c.run(peak_rss_mib).values())
     ok = int((table["status"] == "ok").sum())
-    print(f"Monte Carlo: {n} runs of {stop_time:g} s pitch_sin (seeds 1 … {n}), {workers} workers, rows streamed "
-          f"to disk:")
-    print(f"  wall {wall:.0f} s ({wall / 60:.1f} min), {ok} ok / {n - ok} failed, "
-          f"{n * stop_time / wall:.1f} simulated s per wall s, one run {spread(table['wall_s'].tolist())} s")
-    print(f"  CPU per worker per wall s {cpu / (wall * workers):.2f}; {n * stop_time / cpu:.1f} simulated s per "
+    print(f"Monte Carlo: {done} of {n} runs of {stop_time:g} s pitch_sin (seeds 1 … {done}), {workers} workers, "
+          f"rows streamed to disk" + (f"; stopped by the time budget of {budget / 60:g} min" if done < n else "") + ":")
+    print(f"  wall {wall:.0f} s ({wall / 60:.1f} min), {ok} ok / {done - ok} failed, "
+          f"{done * stop_time / wall:.1f} simulated s per wall s, one run {spread(table['wall_s'].tolist())} s")
+    if done < n:
+        print(f"  all {n} runs at this rate: {n / done * wall / 60:.0f} min")
+    print(f"  CPU per worker per wall s {cpu / (wall * workers):.2f}; {done * stop_time / cpu:.1f} simulated s per "
           "worker CPU s")
     print(f"  peak RSS per worker: {', '.join(f'{x:.0f}' for x in rss)} MiB; this process {peak_rss_mib():.0f} MiB")
     ekf = table[[f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]]
@@ -160,6 +168,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=3, help="runs per worker in each throughput batch")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions (overhead: 2 × this)")
     ap.add_argument("--monte-carlo", type=int, metavar="N", help="also an N-run Monte Carlo (e.g. 1000)")
+    ap.add_argument("--budget", type=float, metavar="MIN", help="stop the Monte Carlo after this many minutes")
     ap.add_argument("--write", type=Path, metavar="FILE", help="also write the output into FILE's section")
     args = ap.parse_args(argv)
     buf = io.StringIO()
@@ -170,7 +179,7 @@ def main(argv=None) -> int:
         print(f"  {load()}")
         throughput(ssp, args.stop_time, args.runs, args.repeat)
         if args.monte_carlo:
-            monte_carlo(ssp, args.stop_time, args.monte_carlo)
+            monte_carlo(ssp, args.stop_time, args.monte_carlo, args.budget and 60 * args.budget)
         print(f"end: {load()}")
     if args.write:
         write_section(args.write, buf.getvalue())
