@@ -335,8 +335,8 @@ CLAIMS = {
              "FK as the thesis ran it: of the commanded joints ('its estimated attitude equals the theoretical "
              "value', §4.4); two parts: (a) the EKF beats the gyro-only attitude on every axis, (b) it beats FK on "
              "every axis (RMS)"),
-    "multisine": ("(not in the thesis) dynamic compensation assumes periodic zero-mean motion; on other motion "
-                  "it removes real signal", "not in the thesis", "—"),
+    "multisine": ("dynamic compensation assumes periodic zero-mean motion; on other motion it removes real signal",
+                  "not in the thesis", "—"),
 }
 IMPROVED_TEXT = ("static compensation online (this run's rest mean) where the run compensates, the alignment "
                  "K̂⁻¹ (scale factors too), dyn_skip 2, the dyn-2 slope from window means, FK of the encoders")
@@ -527,7 +527,8 @@ def figures_md(res: dict) -> str:
     out = []
     for f, (name, _, title) in FIGURES.items():
         quote, where, silent = CLAIMS[f]
-        head = f"- **{'Fig. ' + f if f[0].isdigit() else f}** — {title}. Thesis ({where}): “{quote}”."
+        claim = f"Not in the thesis: {quote}." if where == "not in the thesis" else f"Thesis ({where}): “{quote}”."
+        head = f"- **{'Fig. ' + f if f[0].isdigit() else f}** — {title}. {claim}"
         if silent != "—":
             head += f" Silent / chosen: {silent}."
         out.append(f"{head}\n  - literal (`{name}`): {lit[f][0]} → {_verdict(lit[f][1])}\n"
@@ -572,7 +573,10 @@ def alignment_md(fit: alignment.Fit, acc: list[dict], res: dict) -> str:
             f"{_v(fit.residual_sd * RAD_TO_DEG, '°/s')}, {fit.n} samples) against the Gyro's true errors:\n\n"
             + "\n".join(lines) + f"\n\nTurn-on biases of the three runs (one per switch-on): {bias}.\n\n"
             "Accuracy over gyro seeds 1, 2, 3 (chain): it grows with the amplitude and the run length as the "
-            "standard error 1/(amplitude·√samples) says.\n\n" + "\n".join(acc_lines)
+            "standard error 1/(amplitude·√samples) says; the errors run "
+            f"{np.mean([a['misalignment_rms'] / a['misalignment_se'] for a in acc]):.2g}× the least-squares standard "
+            "error on average (the bias instability and the gyro's low-passed noise are not white).\n\n"
+            + "\n".join(acc_lines)
             + "\n\nP/Q/R cross-coupling on the chapter-4 pitch sine (co-simulation, seeds (1, 0)): the least-squares "
             "slope of each axis's rate error (`rate_comp` − true body rate) on the true pitch rate q, from the rise "
             "of running.\n\n" + "\n".join(cpl) + "\n\n![alignment](alignment.png)\n")
