@@ -101,7 +101,7 @@ def outputs(stdout: str) -> np.ndarray:
     return np.array([[float(x) for x in line.split()[2:]] for line in stdout.splitlines() if line.startswith("y ")])
 
 
-@pytest.mark.parametrize("clock", ["uniform", "diff"])
+@pytest.mark.parametrize("clock", ["uniform", "diff", "add"])
 @pytest.mark.parametrize("env_kind", ["no-python", "system-python"])
 @pytest.mark.parametrize("name", NAMES)
 def test_c_host_reproduces_the_reference_bit_for_bit(host, unzipped, tmp_path, name, env_kind, clock):

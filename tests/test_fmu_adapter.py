@@ -374,3 +374,28 @@ def test_two_fmus_in_one_process_run_their_own_code(toys):
     assert not np.array_equal(ya, yb)
     ya2 = run_fmu(fa, ca, u, DT, params)  # and the first still runs its own
     np.testing.assert_array_equal(ya, ya2)
+
+
+def test_every_host_clock_counts_whole_samples():
+    """The clocks hosts keep: k·h (ours), integer nanoseconds (libcosim), (k+1)·h − k·h (fmpy,
+    fmusim) and t += h with a last step to the stop time (the FMU Compliance Checker), over 1 h:
+    each step is one sample; a step of 5 ms or 15 ms is refused, naming the sample period."""
+    from gyroalign_components.common.fmu_adapter import SAMPLE_PERIOD as T
+    from gyroalign_components.common.fmu_adapter import samples
+
+    n = 360_000
+    clocks = {"uniform": [(k * T, T) for k in range(n)],
+              "ns": [(k * 10_000_000 / 1e9, ((k + 1) * 10_000_000 - k * 10_000_000) / 1e9) for k in range(n)],
+              "difference": [(k * T, (k + 1) * T - k * T) for k in range(n)]}
+    t, added = 0.0, []
+    for k in range(n):
+        h = T if k < n - 1 else n * T - t
+        added.append((t, h))
+        t += h
+    clocks["t += h"] = added
+    for name, steps in clocks.items():
+        bad = [(k, t, h) for k, (t, h) in enumerate(steps) if samples(t, h, k * T) != 1]
+        assert bad == [], (name, bad[:3])
+    for h in (0.005, 0.015):
+        assert "not a whole number of the sample period T=0.01 s" in samples(0.0, h, 0.0)
+    assert samples(0.0, 0.02, 0.0) == 2 and "must be a positive multiple" in samples(0.0, 0.0, 0.0)

@@ -43,7 +43,11 @@ _VARIABLE = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": Str
 INIT_ERROR = "_init_error"  # hidden local Integer: 1 if the core could not be built from the parameters
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
 SAMPLE_PERIOD = 0.01  # s: the period every core is discretised for (the DefaultExperiment's stepSize)
-CLOCK_ULPS = 64  # a host's step may differ from n·T by this many ulps of its time (difference of two times)
+# A host's step may differ from n·T by this share of T. Hosts that add h to their time every step
+# (the FMU Compliance Checker) drift: their last step to the stop time is off by 1.7e-13 s after 10 s,
+# 3.2e-8 s after 1 h at h = 0.01 (and grows about with the square of the run); 1e-3·T = 10 µs covers
+# runs of many hours and is still far from any step that is not a whole number of samples (≥ T/2 off).
+CLOCK_TOLERANCE = 1e-3
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3  # fmi2Status values returned to the bridge
 # the bridge's table: one byte per value reference, type | causality << 2
 TYPE_CODE = {"Real": 0, "Integer": 1, "Boolean": 2, "String": 3}
@@ -70,16 +74,16 @@ def _unused(*_):
 
 def samples(t: float, h: float, t_now: float, period: float = SAMPLE_PERIOD) -> int | str:
     """Whole samples in the communication step [t, t + h], or the reason it is not one:
-    h = n·T within ``CLOCK_ULPS`` ulps of the host's time, n ≥ 1, and t the FMU's time t_now
-    to within half a sample."""
+    h = n·T within CLOCK_TOLERANCE·T, n ≥ 1, and t the FMU's time t_now to within half a sample."""
     if not (math.isfinite(t) and math.isfinite(h)) or h <= 0.0:
         return f"communication step size h={h!r} at t={t!r}: must be a positive multiple of the sample period " \
                f"T={period!r} s"
     n = round(h / period)
-    slack = CLOCK_ULPS * math.ulp(max(abs(t), abs(t + h), period))
-    if n < 1 or abs(h - n * period) > slack:
+    if n < 1 or abs(h - n * period) > CLOCK_TOLERANCE * period:
+        near = f"the nearest whole number of samples is {n} × T = {n * period!r} s" if n >= 1 else \
+            "less than one sample"
         return f"communication step size h={h!r}: not a whole number of the sample period T={period!r} s " \
-               f"(nearest {n}·T = {n * period!r})"
+               f"({near})"
     if abs(t - t_now) > 0.5 * period:
         return f"doStep at t={t!r}, but the FMU is at t={t_now!r} (steps must be contiguous, sample period " \
                f"T={period!r} s)"

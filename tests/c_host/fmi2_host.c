@@ -2,14 +2,15 @@
  * fmi2FreeInstance, nothing else (no Python, no FMI library). It reads a plan
  * (one directive per line) written by tests/test_c_host.py:
  *
- *   lib PATH | guid G | resources URI | steps N | dt H | clock uniform|diff
+ *   lib PATH | guid G | resources URI | steps N | dt H | clock uniform|diff|add
  *   cycles N | warm W | instances K | dlclose 0|1 | print 0|1
  *   param R|I|B|S VR VALUE        set before fmi2ExitInitializationMode (S: rest of the line)
  *   in R|I|B VR  /  out R|I|B VR   the input and output columns, in order
  *   row U1 U2 …                    inputs held over step k (one row per step)
  *
  * clock uniform: t_k = k·H, h = H; diff: h_k = (k+1)·H − k·H (fmusim's and
- * fmpy's simulate_fmu's clock). Prints "init STATUS", then with print 1 one line
+ * fmpy's simulate_fmu's clock); add: t += h, the last step to N·H (the FMU
+ * Compliance Checker's clock). Prints "init STATUS", then with print 1 one line
  * "y k Y1 Y2 …" (%.17g) per step of the first instance of the first cycle, the
  * first doStep status other than OK ("step k STATUS"), and "rss_kb START END"
  * (resident memory after W warm-up cycles and after the last). Every log
@@ -203,6 +204,7 @@ int main(int argc, char **argv)
             if (s > 1)
                 continue;
             int reported = 0;
+            double t_added = 0.0;
             for (int k = 0; k < steps; k++) {
                 for (int j = 0; j < n_ins; j++) {
                     double u = rows[(size_t)k * MAXV + j];
@@ -213,6 +215,11 @@ int main(int argc, char **argv)
                         (ins[j].type == 'I' ? fmi2SetInteger : fmi2SetBoolean)(c[i], &ins[j].vr, 1, &n);
                 }
                 double t = k * dt, h = strcmp(clock_kind, "diff") ? dt : (k + 1) * dt - k * dt;
+                if (!strcmp(clock_kind, "add")) {
+                    t = t_added;
+                    h = k < steps - 1 ? dt : steps * dt - t_added;
+                    t_added += h;
+                }
                 fmi2Status st = fmi2DoStep(c[i], t, h, 1);
                 if (st != 0 && !reported && cycle == 0 && i == 0) {
                     printf("step %d %d\n", k, st);
