@@ -277,8 +277,10 @@ def worker(name: str, fmu: str, out: str) -> None:
     Path(out).write_text(json.dumps(rows))
 
 
-def run(fmu_dir: Path, names=None, work: Path | None = None) -> list[Case]:
-    """Every case of every component (default: all five), one worker process per FMU, in parallel."""
+def run(fmu_dir: Path, names=None, work: Path | None = None, report=print) -> list[Case]:
+    """Every case of every component (default: all five), one worker process per FMU, in parallel,
+    on a private copy of each FMU (rebuilt first if it is stale or missing, as validate does)."""
+    import shutil
     import tempfile
 
     names = list(names or system.COMPONENTS)
@@ -286,7 +288,8 @@ def run(fmu_dir: Path, names=None, work: Path | None = None) -> list[Case]:
         jobs = {}
         for n in names:
             out = Path(tmp) / f"{n}.json"
-            fmu = Path(fmu_dir) / f"{system.COMPONENTS[n]}.fmu"
+            fmu = Path(tmp) / f"{system.COMPONENTS[n]}.fmu"
+            shutil.copy2(validate.ensure_current(Path(fmu_dir) / fmu.name, n, report), fmu)
             code = f"from gyroalign.faults import worker; worker({n!r}, {str(fmu)!r}, {str(out)!r})"
             jobs[n] = (subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True), out)
         rows = []
