@@ -472,7 +472,7 @@ def png(fig, title: str, dpi: int) -> bytes:
 def plot_reference(name: str, ref) -> bytes:
     """PNG of a component's reference result (components/<name>/reference.csv): one panel per
     signal port, inputs then outputs, in display units; Integer/Boolean signals share a panel."""
-    from .fmu_build import display_conversion
+    from .units import display_conversion
 
     cls = system.core_class(name)
     cols = {n: ref.u[:, i] for i, n in enumerate(ref.input_names)}
