@@ -311,8 +311,9 @@ CLAIMS = {
             "the sentence's 'not' contradicts its 'so' and the figure; we test the evident meaning, a large "
             "error (max |error| > 1°)"),
     "4-7": ("first many experiments give the data, MATLAB estimates the mean angular-rate error of each gyro, and "
-            "in the real measurement the mean error is subtracted; the effect is very significant, this method "
-            "effectively improves the error of the measured angular rate", "§4.2",
+            "in the real measurement of the platform's attitude the mean angular-rate error is subtracted … the "
+            "effect is very significant, this method effectively improves the error of the measured angular rate",
+            "§4.2",
             "silent on how many runs, how long, over which window, and on how the gyro's bias repeats from one "
             "switch-on to the next: 20 rest runs of 60 s, the mean from the rise of running (gyroalign "
             "calibrate); turn-on repeatability 0.1 °/s (1σ, assumed). Tested: the mean rate error falls on "
@@ -321,12 +322,14 @@ CLAIMS = {
             "attitude computed by the quaternions … although static compensation has an obvious effect, it cannot "
             "remove the drift error completely", "§4.2, §4.3",
             "as 4-7; two parts: (a) the drift falls at least twofold, (b) drift is left (> 0.1 °/min)"),
-    "4-9": ("dynamic compensation (1) on the rates", "§4.3", "silent on where the first window starts: every "
+    "4-9": ("the angular velocity after dynamic compensation (1) of the platform's continuous single-axis Pitch "
+            "Sin motion", "caption of fig. 4-9", "silent on where the first window starts: every "
             "window from the rise (dyn_skip 0)"),
     "4-10": ("its compensation effectively improves the drift of its Y axis, but the drift of the other two axes "
              "shows no obvious change", "§4.3", "as 4-9; two parts: (a) the pitch drift falls at least twofold, "
              "(b) the roll and yaw drifts change by less than twofold either way"),
-    "4-11": ("dynamic compensation (2) on the non-primary axes (X, Z), after dynamic compensation (1)", "§4.3",
+    "4-11": ("the angular velocity after dynamic compensation (2) of the platform's continuous single-axis Pitch "
+             "Sin motion", "caption of fig. 4-11",
              "silent on the line's anchor: dyn 1's window mean (components/compensator)"),
     "4-12": ("it effectively improves the drift of the other, non-primary axes", "§4.3",
              "as 4-11; tested: the roll and yaw drifts fall at least twofold against dyn 1 alone"),
