@@ -97,3 +97,21 @@ def test_calibration_files_round_trip(tmp_path):
     assert np.allclose(back["compensator"]["align_matrix"], A, rtol=0, atol=1e-15)
     with pytest.raises(FileNotFoundError, match="gyroalign calibrate"):
         calibration.read(tmp_path / "missing.ssv")
+
+
+def test_align_and_calibrate_commands_write_sets_the_compensator_reads(tmp_path, capsys):
+    """Short runs: the commands print their estimates and write .ssv sets whose values the Compensator takes."""
+    from gyroalign import cli
+    from gyroalign_components.compensator.core import Compensator
+
+    assert cli.main(["align", "--stop-time", "12", "--mounting", str(tmp_path / "m.ssv"),
+                     "--full", str(tmp_path / "f.ssv")]) == 0
+    assert "misalignment M (± SE)" in capsys.readouterr().out
+    assert cli.main(["calibrate", "--runs", "2", "--stop-time", "8", "-o", str(tmp_path / "s.ssv")]) == 0
+    assert "run-to-run SD" in capsys.readouterr().out
+    assert cli.main(["calibrate", "--runs", "1"]) == 2
+    params = {k: v for f in ("m.ssv", "s.ssv") for k, v in calibration.read(tmp_path / f)["compensator"].items()}
+    c = Compensator(static_mode="offline", **params)
+    assert np.array_equal(c.p["align_matrix"], params["align_matrix"]) and c.static.bias == list(params["bias_offline"])
+    full = calibration.read(tmp_path / "f.ssv")["compensator"]["align_matrix"]
+    assert np.max(np.abs(np.linalg.inv(full) - alignment.true_K())) < 5e-3  # 12 s runs: a coarse fit
