@@ -468,6 +468,22 @@ def report(raw: dict, best: str = "bias_kf") -> str:
             f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
+    L += ["", "Why the unmet ones are not met (measured in this study or in components/fuzzy_ekf/README.md):",
+          "- the oracle: it is tuned per scenario against that scenario's truth; one frozen tuning for nine "
+          "motions cannot be at every per-scenario optimum (the short-period pitch sine wants the lowest "
+          "pitch gain). Where bias_kf is below it, its scale-factor term (not in the fixed-Q/R oracle) pays.",
+          "- the best peer: filterpy's attitude+bias KF is the same model with fixed Q and R, tuned by the "
+          "same procedure on the same pair, so the two tie; bias_kf's only addition the tuning kept, the "
+          "scale-factor term on x, is worth a few per cent on roll. The complementary filter on the same "
+          "signals is as good or a few per cent better on yaw, heave and the profile. A 10 % margin over an "
+          "equally informed filter needs information it does not use (a model of the transmission modes); "
+          "a first-order shaping state and a rate lead were measured and do not give it.",
+          "- FK at rest: at rest the FK's error is the static geometry offset and the encoder quantisation, "
+          "which no H = I filter can remove, and every bit of gyro weight adds angle random walk; the frozen "
+          "tuning keeps the gain low for motion.",
+          "- biases: on statically compensated rates the residual bias is small and the bias state also "
+          "absorbs the scale-factor and misalignment errors of the moving axes (a motion-proportional error); "
+          "on uncompensated rates, where the bias dominates, it is recovered to the numbers of the last row."]
     L += ["", "![RMS norm per scenario](estimators.png)", "", "## Per axis: RMS and max (°), mean ± 95 % interval", ""]
     for s in sc:
         L += [f"### {s}", "", "| estimator | RMS roll | RMS pitch | RMS yaw | max roll | max pitch | max yaw | "
