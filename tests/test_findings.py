@@ -6,7 +6,7 @@ of ``running`` (5 s) to the end, error = wrap(estimate − truth), drift = least
 
 What holds and what does not (numbers measured on the three seed pairs in the comments below; the slow
 test prints them):
-- at rest the raw angles drift by the gyro's bias (≈ 30, −18, 12 °/min);
+- at rest the raw angles drift by the gyro's turn-on bias (≈ 31, −23, 6 °/min over the three pairs);
 - static compensation cuts the 60 s drift vector more than tenfold at rest (eightfold on the sine);
 - dynamic compensation 1 cuts the primary-axis (pitch) drift on the pitch sine;
 - dynamic compensation 2 as the thesis computes it (``endpoints``: slope from one start and one
@@ -86,9 +86,10 @@ def norm(v):
 def check_rest(f):
     raw = raw_drift(f.r["rest_raw"])
     static = raw_drift(f.r["rest_static"])
-    # the raw angles drift by the turn-on bias (0.5, −0.3, 0.2 °/s) plus bias instability, warm-up and
-    # Earth rate: ≈ (29, −21, 6) °/min on the default seeds
-    assert np.all(np.abs(raw) > 5.0), raw
+    # the raw angles drift by the turn-on bias (0.5, −0.3, 0.2 °/s, each ± 0.1 °/s from switch-on to
+    # switch-on) plus bias instability, warm-up and Earth rate: (32, −14, 9), (29, −32, 11), (32, −23, −2)
+    # °/min on the three seed pairs; the yaw bias can come out near zero, the drift vector cannot
+    assert norm(raw) > 5.0, raw
     # tenfold on the drift vector; per axis the residual is the bias estimated from 5 s of rest
     # (1σ ≈ 1.3 °/min) plus the 50 °/h bias instability and the warm-up, which no static
     # calibration removes, so the small yaw drift is cut less (3.5–17x over the seeds)
