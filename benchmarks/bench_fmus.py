@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyroalign import chain, experiments, master, system, validate
+from gyroalign import chain, experiments, stepping, system, validate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -58,17 +58,17 @@ def _direct_cycle(r: validate.FmuRunner, cls, u: np.ndarray, dt: float):
     sets, gets, keep = [], [], []
     for t, vrs, pos in r.groups(cls.input_names()):
         vals = u[:, pos] > 0.5 if t == "Boolean" else u[:, pos]
-        rows = np.ascontiguousarray(vals, dtype=np.dtype(master._CTYPE[t]))
+        rows = np.ascontiguousarray(vals, dtype=np.dtype(stepping.CTYPE[t]))
         vr = (ctypes.c_uint * len(vrs))(*vrs)
         keep += [rows, vr]
-        sets.append((master._function(fmu, f"fmi2Set{t}", master._ACCESS), ctypes.addressof(vr), len(vrs),
+        sets.append((stepping.function(fmu, f"fmi2Set{t}", stepping.ACCESS), ctypes.addressof(vr), len(vrs),
                      rows.ctypes.data, rows.strides[0]))
     for t, vrs, _ in r.groups(cls.output_names()):
-        vr, out = (ctypes.c_uint * len(vrs))(*vrs), (master._CTYPE[t] * len(vrs))()
+        vr, out = (ctypes.c_uint * len(vrs))(*vrs), (stepping.CTYPE[t] * len(vrs))()
         keep += [vr, out]
-        gets.append((master._function(fmu, f"fmi2Get{t}", master._ACCESS), ctypes.addressof(vr), len(vrs),
+        gets.append((stepping.function(fmu, f"fmi2Get{t}", stepping.ACCESS), ctypes.addressof(vr), len(vrs),
                      ctypes.addressof(out)))
-    do_step = master._function(fmu, "fmi2DoStep", master._DO_STEP)
+    do_step = stepping.function(fmu, "fmi2DoStep", stepping.DO_STEP)
 
     def cycle(k):
         for f, vr, n, base, stride in sets:

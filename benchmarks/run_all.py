@@ -36,7 +36,7 @@ import bench_cores
 import bench_fmus
 import numpy as np
 
-from gyroalign import build, chain, experiments, master, system
+from gyroalign import build, chain, experiments, master, stepping, system
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Speed"
@@ -135,11 +135,11 @@ def platform_floor(params: dict, u: np.ndarray) -> dict:
 def fmi_floor(sim: master.System) -> dict:
     """Foreign calls per step of our master (memmoves, fmi2Set/Get, fmi2DoStep) and the CPU µs of one
     (a ctypes call of memmove, 8 bytes)."""
-    steppers = master._steppers(sim.instances, master._plan(sim.instances, sim.feeds, None), 2, "gauss-seidel")
+    steppers = stepping.connect(sim.instances, master.record_plan(sim.instances, sim.feeds, None), 2, "gauss-seidel")
     buf = np.zeros(2)
     a = buf.ctypes.data
     return {"calls": sum(len(s.copies) + len(s.sets) + len(s.gets) + 1 for s in steppers),
-            "call": per_call_us(lambda: master._MEMMOVE(a, a + 8, 8))}
+            "call": per_call_us(lambda: stepping.MEMMOVE(a, a + 8, 8))}
 
 
 def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fmus: Path, first: bool) -> dict:

@@ -38,7 +38,7 @@ import pandas as pd
 
 from gyroalign_components.common.ports import EULER
 
-from . import experiments, master, progress, scoring
+from . import experiments, master, progress, scoring, ssp_system
 from .files import atomic_write, replacing
 
 SEEDS = ("gyro.seed", "platform.seed", "motion_profile.seed")
@@ -89,7 +89,7 @@ def expand(names, known: list[str]) -> dict:
         else:
             out[name] = [name] if name in known else []
         if not out[name]:
-            hint = master.suggest(name.removesuffix("[*]"), known)
+            hint = ssp_system.suggest(name.removesuffix("[*]"), known)
             if name.removesuffix("[*]") + "[1]" in known:
                 hint += f" (or {name}[*] for every element)"
             raise BatchError(f"unknown parameter {name!r}{hint}")
