@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from gyroalign import validate
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -40,4 +42,4 @@ def test_wheel_runs_main_and_validate_from_another_directory(venv, tmp_path):
     assert len(list((tmp_path / "build" / "fmus").glob("*.fmu"))) == 5
     r = subprocess.run([gyroalign, "validate"], capture_output=True, text=True, cwd=tmp_path, timeout=900)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert r.stdout.count("OK, bit-identical") == 5
+    assert r.stdout.count("OK, bit-identical") == 5 * len(validate.REFERENCE_EXPERIMENTS)
