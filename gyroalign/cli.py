@@ -173,17 +173,17 @@ def cmd_main(sub) -> None:
     p = sub.add_parser("main", help="build FMUs + SSPs, co-simulate the default scenario, write results and plots")
 
     def run(args) -> int:
-        from . import build, experiments, figures, files, master
+        from . import build, chapter4, experiments, figures, files, master, plots
 
         ssp = build.build_system(paths.build_dir())
         name = experiments.DEFAULT
         results = paths.results_dir()
         results.mkdir(exist_ok=True)
         r = master.simulate(ssp / f"{name}.ssp", output=results / f"{name}.csv")
-        fig = next(f for f, (e, _, _) in figures.FIGURES.items() if e == name)
-        files.atomic_write(results / figures.figure_file(fig), figures.plot(fig, r))
-        print(figures.table_md(figures.summary_rows({name: r})))
-        print(f"wrote results/{name}.csv and results/{figures.figure_file(fig)}; `python -m gyroalign figures` for all")
+        fig = next(f for f, (e, _, _) in chapter4.FIGURES.items() if e == name)
+        files.atomic_write(results / plots.figure_file(fig), plots.plot(fig, r))
+        print(figures.table_md(chapter4.summary_rows({name: r})))
+        print(f"wrote results/{name}.csv and results/{plots.figure_file(fig)}; `python -m gyroalign figures` for all")
         return 0
 
     p.set_defaults(func=run)

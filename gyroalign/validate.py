@@ -69,10 +69,10 @@ def reference_plot_path(name: str) -> Path:
 
 def plot_reference(name: str) -> Path:
     """Write components/<name>/reference.png from its reference CSV (the README shows it)."""
-    from . import figures
+    from . import plots
 
     path = reference_plot_path(name)
-    atomic_write(path, figures.plot_reference(name, read_reference(reference_path(name), system.core_class(name))))
+    atomic_write(path, plots.plot_reference(name, read_reference(reference_path(name), system.core_class(name))))
     return path
 
 

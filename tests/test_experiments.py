@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from gyroalign import alignment, chain, experiments, figures, scoring, ssp_build
+from gyroalign import alignment, chain, chapter4, experiments, scoring, ssp_build
 
 
 def test_every_thesis_figure_4_1_to_4_13_has_an_experiment_and_a_plot():
     figs = [f for e in experiments.EXPERIMENTS.values() for f in e.figures]
     assert figs == [f"4-{i}" for i in range(1, 14)]
-    assert [f for f in figures.FIGURES if f[0].isdigit()] == figs
-    for fig, (name, _, _) in figures.FIGURES.items():
+    assert [f for f in chapter4.FIGURES if f[0].isdigit()] == figs
+    for fig, (name, _, _) in chapter4.FIGURES.items():
         assert fig in experiments.get(name).figures or not fig[0].isdigit()
     assert experiments.DEFAULT == "pitch_sin" and "multisine" in experiments.EXPERIMENTS
 
@@ -35,7 +35,7 @@ def test_the_stages_switch_the_compensations_in_the_thesis_order():
 def test_the_chapter_4_experiments_run_the_thesis_choices():
     """Aligned as §3.1 (the mounting correction), offline static compensation, every dynamic window, FK of the
     commanded joints; the alignment runs see the raw, uncorrected gyro."""
-    for n in figures.CHAPTER4:
+    for n in chapter4.CHAPTER4:
         p = experiments.get(n).params
         assert np.array_equal(p["compensator"]["align_matrix"], experiments.MOUNTED["align_matrix"]), n
         assert p["platform"]["fk_source"] == "command", n

@@ -3,7 +3,7 @@ and the atomic write of the `figures` command."""
 import numpy as np
 import pytest
 
-from gyroalign import build, chain, experiments, figures, master, scoring, system
+from gyroalign import build, chain, chapter4, claims, experiments, figures, master, plots, scoring, system
 
 DT = system.DT
 
@@ -43,12 +43,12 @@ def test_score_starts_at_the_rise_of_running_and_wraps_the_error():
     est[k0:, 0] = np.deg2rad(0.5 / 60.0) * (np.arange(n - k0) * DT)  # 0.5 °/min ramp from the rise
     est[k0:, 1] = 2 * np.pi + np.deg2rad(0.1)  # wraps to +0.1°
     est[k0:, 2] = -np.pi + np.deg2rad(0.2) - np.pi  # -2π + 0.2°: wraps to +0.2°
-    s = figures.score(record(n, k0, {figures.GYRO: est, figures.TRUTH: truth}), figures.GYRO)
+    s = chapter4.score(record(n, k0, {chapter4.GYRO: est, scoring.TRUTH: truth}), chapter4.GYRO)
     assert s[0]["drift_deg_min"] == pytest.approx(0.5, rel=1e-9)
     assert s[0]["max_deg"] == pytest.approx(0.5 * (n - k0 - 1) * DT / 60.0, rel=1e-9)
     assert s[1]["rms_deg"] == pytest.approx(0.1, rel=1e-9) and s[1]["max_deg"] == pytest.approx(0.1, rel=1e-9)
     assert s[2]["rms_deg"] == pytest.approx(0.2, rel=1e-9) and abs(s[2]["drift_deg_min"]) < 1e-9
-    assert figures.start_index(record(10, 10, {})) == 0  # never rises: score everything
+    assert scoring.start_index(record(10, 10, {})) == 0  # never rises: score everything
 
 
 def test_rate_stats_recover_a_bias_and_the_sd_of_a_sine_over_whole_periods():
@@ -59,35 +59,35 @@ def test_rate_stats_recover_a_bias_and_the_sd_of_a_sine_over_whole_periods():
     meas[k0:, 2] += np.deg2rad(0.2) * np.sin(2 * np.pi * (t[k0:] - t[k0]) / 3.0)  # 5 whole periods
     meas[:k0] += 1.0  # before the trigger: not scored
     r = record(n, k0, {"compensator.rate_comp": meas, "platform.rate_true": true})
-    m, sd = figures.rate_stats(r, "compensator.rate_comp")
+    m, sd = chapter4.rate_stats(r, "compensator.rate_comp")
     assert m[:2] == pytest.approx([0.5, -0.3], rel=1e-9) and sd[:2] == pytest.approx([0, 0], abs=1e-9)
     assert abs(m[2]) < 1e-9 and sd[2] == pytest.approx(0.2 / np.sqrt(2), rel=1e-9)
 
 
 def test_moving_mean_is_the_trailing_window_mean():
     y = np.arange(10.0)[:, None]
-    m = figures.moving_mean(y, 3)[:, 0]
+    m = chapter4.moving_mean(y, 3)[:, 0]
     assert m[:3].tolist() == [0.0, 0.5, 1.0]  # fewer samples at the start
     assert m[3:] == pytest.approx(np.arange(3, 10) - 1.0)  # mean of k-2, k-1, k
 
 
 def test_rest_raw_turns_the_low_pass_off_so_fig_4_2_is_a_co_simulation_signal(ssp_dir):
     assert experiments.get("rest_raw").params["compensator"]["lowpass"] is False
-    assert figures.FIGURES["4-2"][:2] == ("rest_raw", "att_gyro")
+    assert chapter4.FIGURES["4-2"][:2] == ("rest_raw", "att_gyro")
     assert experiments.get("rest_filtered").params["compensator"].get("lowpass", True)
     # every figure plots signals the co-simulation records
     r = master.simulate(ssp_dir / "rest_raw.ssp", stop_time=0.05, progress=False)
-    for fig, (name, kind, _) in figures.FIGURES.items():
-        for field in figures._curves(name, kind).values():
+    for fig, (name, kind, _) in chapter4.FIGURES.items():
+        for field in plots.curves_of(name, kind).values():
             assert f"{field}[1]" in r.dtype.names, (fig, field)
 
 
 def test_every_compared_estimator_runs_on_a_known_run_and_variants_set_their_overrides():
-    for label, (run, field) in figures.ESTIMATORS.items():
-        assert run in figures.RUNS and field in (figures.GYRO, figures.FK, figures.EKF), label
-    for run, (exp, overrides) in figures.VARIANTS.items():
+    for label, (run, field) in chapter4.ESTIMATORS.items():
+        assert run in chapter4.RUNS and field in (chapter4.GYRO, chapter4.FK, chapter4.EKF), label
+    for run, (exp, overrides) in chapter4.VARIANTS.items():
         assert run.startswith(exp) and overrides
-        p = figures.chain_params(run, (7, 8))
+        p = chapter4.chain_params(run, (7, 8))
         chain.build(p)  # valid parameters
         changed = False
         for comp, values in overrides.items():
@@ -100,25 +100,25 @@ def test_every_compared_estimator_runs_on_a_known_run_and_variants_set_their_ove
 
 
 def test_a_claim_of_several_parts_holds_only_if_every_part_holds():
-    assert figures._halves(("(a)", True), ("(b)", True)) is True
-    assert figures._halves(("(a)", True), ("(b)", False)) == "partly: (a) only"
-    assert figures._halves(("(a)", False), ("(b)", False)) is False
+    assert claims.halves(("(a)", True), ("(b)", True)) is True
+    assert claims.halves(("(a)", True), ("(b)", False)) == "partly: (a) only"
+    assert claims.halves(("(a)", False), ("(b)", False)) is False
 
 
-@pytest.mark.parametrize("run", list(figures.VARIANTS))
+@pytest.mark.parametrize("run", list(chapter4.VARIANTS))
 def test_a_co_simulated_variant_equals_the_chain_with_the_same_parameters(ssp_dir, run):
-    exp, extra = figures.RUNS[run]
-    cosim = master.simulate(ssp_dir / f"{exp}.ssp", stop_time=6.0, parameters=figures.flat(extra), progress=False)
-    ref = chain.run_chain(figures.chain_params(run, (1, 0)), 6.0)  # the experiments' default seeds
-    for f in (figures.GYRO, figures.EKF, figures.FK):
-        assert np.array_equal(figures.vec(cosim, f), figures.vec(ref, f)), (run, f)
+    exp, extra = chapter4.RUNS[run]
+    cosim = master.simulate(ssp_dir / f"{exp}.ssp", stop_time=6.0, parameters=chapter4.flat(extra), progress=False)
+    ref = chain.run_chain(chapter4.chain_params(run, (1, 0)), 6.0)  # the experiments' default seeds
+    for f in (chapter4.GYRO, chapter4.EKF, chapter4.FK):
+        assert np.array_equal(scoring.vec(cosim, f), scoring.vec(ref, f)), (run, f)
 
 
 def test_rerun_of_compensator_and_ekf_equals_run_chain_bit_for_bit():
     stop = 11.0  # the rise at 5 s, then two dynamic windows
-    base = chain.run_chain(figures.chain_params("pitch_sin", (2, 1)), stop)
+    base = chain.run_chain(chapter4.chain_params("pitch_sin", (2, 1)), stop)
     for run in ("pitch_sin", "pitch_sin_means", "pitch_sin_ratio", "pitch_sin_full", "pitch_static"):
-        p = figures.chain_params(run, (2, 1))
+        p = chapter4.chain_params(run, (2, 1))
         ref, got = chain.run_chain(p, stop), chain.rerun(base, p)
         assert got.dtype == ref.dtype
         for f in ref.dtype.names:
@@ -150,7 +150,7 @@ def test_figures_command_writes_nothing_when_a_run_or_a_figure_fails(tmp_path, m
         raise master.SimulationError("injected failure")
 
     monkeypatch.setattr(figures, "run_all", boom if fail == "simulation" else lambda *a, **k: {n: rec for n in
-                                                                                            figures.RUNS})
+                                                                                            chapter4.RUNS})
     monkeypatch.setattr(figures, "seed_table", boom if fail == "seeds" else lambda *a, **k: {})
     monkeypatch.setattr(figures, "alignment_study", lambda: (None, None))
     if fail == "plot":
