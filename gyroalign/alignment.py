@@ -1,7 +1,7 @@
 """Gyro alignment (thesis §3.1.3): identify the gyro triad's misalignment, scale factors and biases
 from pitch, roll and yaw sines of the platform, whose body rates are known.
 
-Model of the sensed rate (components/gyro): ω_m = K ω + b_r + e, K = diag(1 + ε)(I + M), M with zero
+Model of the sensed rate (gyroalign_components/gyro): ω_m = K ω + b_r + e, K = diag(1 + ε)(I + M), M with zero
 diagonal, b_r the turn-on bias of run r (each run is one switch-on). The alignment experiment is three
 runs, a sine about x (roll), y (pitch) and z (yaw); ω is the platform's true body rate
 ``platform.rate_true`` (the step mean, which integrates to the true attitude) and ω_m the gyro's rate
@@ -9,7 +9,7 @@ runs, a sine about x (roll), y (pitch) and z (yaw); ω is the platform's true bo
 compensator's low pass would add its lag to K). The gyro's own analogue low pass (first order at the
 datasheet bandwidth, 40 Hz) lags the rate by about 1 ms, which on the 3–12 Hz ringing of the platform
 biases K by up to 4e-4; the known body rates are passed through the same low pass (its exact
-zero-order-hold form, components/gyro/analog.py) before the fit. Every sample from the first step to
+zero-order-hold form, gyroalign_components/gyro/analog.py) before the fit. Every sample from the first step to
 the end enters.
 Per gyro axis i, ordinary least squares over the stacked runs,
     ω_m,i,k = Σ_j K_ij ω_j,k + Σ_r b_r,i [k in run r] + e_i,k,

@@ -53,12 +53,12 @@ def _increment_sd(r: np.ndarray) -> np.ndarray:
 CLAIMS = {
     "4-1": ("when the upper platform is level and still, because of external high-frequency noise and the "
             "general gyro errors the measured angular rates are not zero as the theoretical value is", "§4.1",
-            "silent on the gyro's error magnitudes: ADXRS150-class defaults (components/gyro)"),
+            "silent on the gyro's error magnitudes: ADXRS150-class defaults (gyroalign_components/gyro)"),
     "4-2": ("so the three angles computed from the three rates directly by the quaternion method will not stay "
             "still either", "§4.1", "as 4-1"),
     "4-3": ("before every quaternion computation the rates first pass a second-order filter designed with "
             "fourth-order Runge-Kutta numerical integration, which removes the high-frequency noise", "§4.1",
-            "silent on the filter's cut-off and damping: 20 Hz, ζ = 1/√2 (components/compensator)"),
+            "silent on the filter's cut-off and damping: 20 Hz, ζ = 1/√2 (gyroalign_components/compensator)"),
     "4-4": ("to lower the effect of the external high-frequency noise and of the gyro's own errors … the figures "
             "prove that our analysis and solution are quite correct", "§4.1",
             "as 4-3; two parts are tested: (a) the noise on the angles falls (SD of the angle's sample-to-sample "
@@ -89,7 +89,7 @@ CLAIMS = {
              "(b) the roll and yaw drifts change by less than twofold either way"),
     "4-11": ("the angular velocity after dynamic compensation (2) of the platform's continuous single-axis Pitch "
              "Sin motion", "caption of fig. 4-11",
-             "silent on the line's anchor: dyn 1's window mean (components/compensator)"),
+             "silent on the line's anchor: dyn 1's window mean (gyroalign_components/compensator)"),
     "4-12": ("it effectively improves the drift of the other, non-primary axes", "§4.3",
              "as 4-11; tested: the roll and yaw drifts fall at least twofold against dyn 1 alone"),
     "4-13": ("the intelligent EKF can completely eliminate the gyro's error and correct the non-real platform "

@@ -18,7 +18,7 @@ BUILD_FMUS = paths.build_dir() / "fmus"
 def cmd_validate(sub) -> None:
     """validate: rerun every FMU against its reference CSV (exit 1 on a difference)."""
     p = sub.add_parser("validate", help="rerun each FMU (rebuilt if stale) against its 60 s references "
-                       "(components/<name>/reference_*.csv.gz)")
+                       "(gyroalign_components/<name>/reference_*.csv.gz)")
     p.add_argument("--fmu-dir", type=Path, default=BUILD_FMUS, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--only", nargs="+", metavar="COMPONENT", help="subset of the components")
     p.add_argument("--record", action="store_true",

@@ -10,7 +10,7 @@ from gyroalign_components.common.fmu_adapter import variability
 from . import paths, ssp_build, system
 from .files import atomic_write
 
-SOURCE_ROOT = paths.components_dir().parent  # the source checkout (components/, ssp/)
+SOURCE_ROOT = paths.components_dir().parent  # the source checkout (gyroalign_components/, ssp/)
 
 
 def _fmt(v) -> str:
@@ -76,7 +76,7 @@ def write_docs(root: Path = SOURCE_ROOT) -> list[Path]:
     table and ssp/; returns the files that changed."""
     changed = []
     for name in system.COMPONENTS:
-        readme = Path(root) / "components" / name / "README.md"
+        readme = Path(root) / "gyroalign_components" / name / "README.md"
         if update_readme(readme, system.core_class(name)):
             changed.append(readme)
     stale = set(ssp_build.stale_files(Path(root) / "ssp"))

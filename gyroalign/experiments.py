@@ -44,7 +44,7 @@ _DYN2 = {**_DYN1, "dyn2": True}  # dyn 2 as the thesis: start/end samples
 _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive window means
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
 DEG = 3.141592653589793 / 180.0
-PROFILE = "cueing.csv"  # the shipped recorded-style profile (components/motion_profile/profiles/make_cueing.py)
+PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation, the bias-augmented filter with the gyro's ARW, bias
 # instability and RRW; the FK error and the scale-factor uncertainty per axis frozen from `python -m
 # gyroalign.study --tune` on its tuning seed pair (results/estimators.md)

@@ -1,8 +1,8 @@
 """Build one component as an FMI 2.0 co-simulation FMU (``build_fmu``).
 
-1. stage: copy ``components/__init__.py``, ``components/common/*.py`` and
-   ``components/<name>/`` (code and shipped profiles) as package ``gyroalign_fmu_<name>``
-   next to a generated slave script ``gyroalign_fmu_<name>_slave.py`` (module names unique
+1. stage: copy ``gyroalign_components/__init__.py``, ``gyroalign_components/common/*.py`` and
+   ``gyroalign_components/<name>/`` (code and shipped profiles) as package ``gyroalign_components_<name>``
+   next to a generated slave script ``gyroalign_components_<name>_slave.py`` (module names unique
    per FMU, PythonFMU #228);
 2. pythonfmu's builder builds the FMU (state handling and serialisation on);
 3. the modelDescription is rewritten from the core's PORTS (gyroalign.model_description);
@@ -59,7 +59,7 @@ class {cls}(CoreSlave):
 
 
 def package_name(name: str) -> str:
-    return f"gyroalign_fmu_{name}"
+    return f"gyroalign_components_{name}"
 
 
 def package_files(name: str, src_root: Path = COMPONENTS_DIR) -> list[tuple[str, Path]]:
@@ -121,7 +121,7 @@ def describe(core_class) -> str:
 
 def load_core(name: str, class_name: str, src_root: Path = COMPONENTS_DIR, module: str = "core"):
     """The core class, imported from the installed package when ``src_root`` is
-    the project's components/, else from a throw-away package (tests)."""
+    the project's gyroalign_components/, else from a throw-away package (tests)."""
     import importlib
 
     if src_root.resolve() == COMPONENTS_DIR:

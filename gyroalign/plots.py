@@ -89,7 +89,7 @@ def png(fig, title: str, dpi: int) -> bytes:
 
 
 def plot_reference(name: str, ref) -> bytes:
-    """PNG of a component's reference result (components/<name>/reference.csv): one panel per
+    """PNG of a component's reference result (gyroalign_components/<name>/reference.csv): one panel per
     signal port, inputs then outputs, in display units; Integer/Boolean signals share a panel."""
     from .units import display_conversion
 

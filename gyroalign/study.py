@@ -468,7 +468,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
             f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
-    L += ["", "Why the unmet ones are not met (measured in this study or in components/fuzzy_ekf/README.md):",
+    L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
           "- the oracle: it is tuned per scenario against that scenario's truth; one frozen tuning for nine "
           "motions cannot be at every per-scenario optimum (the short-period pitch sine wants the lowest "
           "pitch gain). Where bias_kf is below it, its scale-factor term (not in the fixed-Q/R oracle) pays.",

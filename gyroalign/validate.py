@@ -1,8 +1,8 @@
 """Component-wise validation: each FMU alone, driven by recorded inputs, against
-its reference results ``components/<name>/reference_<experiment>.csv.gz``.
+its reference results ``gyroalign_components/<name>/reference_<experiment>.csv.gz``.
 
 Each component has one reference per experiment in ``REFERENCE_EXPERIMENTS``
-(``components/<name>/reference_<experiment>.csv.gz``, 60 s: long enough for every
+(``gyroalign_components/<name>/reference_<experiment>.csv.gz``, 60 s: long enough for every
 stage to act — both dynamic compensations with nonzero estimates, the fuzzy
 weighting away from its floor, the transmissions ringing). A reference holds one
 row per communication point t_k = k·dt: ``time``, the component's inputs u_k
@@ -68,7 +68,7 @@ def reference_plot_path(name: str) -> Path:
 
 
 def plot_reference(name: str) -> Path:
-    """Write components/<name>/reference.png from its reference CSV (the README shows it)."""
+    """Write gyroalign_components/<name>/reference.png from its reference CSV (the README shows it)."""
     from . import plots
 
     path = reference_plot_path(name)

@@ -3,7 +3,7 @@
  * Loaded by fmi2_loader.c (the FMU's <modelIdentifier>.so) once a libpython is
  * in the process's global scope; written from the FMI 2.0 standard. The FMUs
  * stay pythonfmu slaves built by pythonfmu's builder: the slave class in
- * resources/ is a pythonfmu Fmi2Slave (components/common/fmu_adapter.py,
+ * resources/ is a pythonfmu Fmi2Slave (gyroalign_components/common/fmu_adapter.py,
  * CoreSlave), and this file drives it. Why not the stock binary (pythonfmu
  * 0.7.0, the newest release):
  *   - its interpreter finalisation reads memory an exit handler already freed:

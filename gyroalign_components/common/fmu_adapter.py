@@ -25,8 +25,8 @@ pythonfmu binary (win64) calls ``exit_initialization_mode`` (return ignored:
 the error is then logged, flagged in ``_init_error`` and every doStep discards)
 and ``do_step`` (False = fmi2Discard). Nothing here raises.
 
-This is the only module under components/ that imports pythonfmu; it ships
-inside the FMUs only (``gyroalign_fmu_<name>.common.fmu_adapter``).
+This is the only module under gyroalign_components/ that imports pythonfmu; it ships
+inside the FMUs only (``gyroalign_components_<name>.common.fmu_adapter``).
 """
 from __future__ import annotations
 

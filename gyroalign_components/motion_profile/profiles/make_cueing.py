@@ -10,7 +10,7 @@ through the classical washout algorithm (Reid and Nahon, 1985) to the platform's
     rumble        band-limited noise, 6–12 Hz, on z, roll and pitch (runway, engine)
 Output rows t, x, y, z, roll, pitch, yaw (s, m, rad), offsets from the work point, every 10 ms.
 
-    python components/motion_profile/profiles/make_cueing.py
+    python gyroalign_components/motion_profile/profiles/make_cueing.py
 """
 from __future__ import annotations
 
