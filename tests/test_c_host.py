@@ -171,6 +171,18 @@ FMPY_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.parametrize("mode", ["default-logger", "python-logger"])
+def test_invalid_parameter_through_fmpy_loggers(fmus, tmp_path, mode):
+    """An invalid parameter in a plain fmpy process: fmi2Error at initialisation, the message names it,
+    exit 0."""
+    script = tmp_path / "run.py"
+    script.write_text(FMPY_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, "no_such_motion"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "STATUS FMICallException" in r.stdout and "parameter scenario='no_such_motion': unknown" in r.stdout
+
+
 @pytest.mark.parametrize("mode", ["default-logger", "python-logger", "bare-python-logger"])
 def test_percent_through_fmpy_loggers(fmus, tmp_path, mode):
     """fmpy's default logger and a Python logger behind fmpy's proxy print the value exactly; a bare
