@@ -54,8 +54,10 @@ def test_conformance(fmus, name):
         names = z.namelist()
     pkg = fmu_build.package_name(name)
     assert f"resources/{pkg}_slave.py" in names and f"resources/{pkg}/{name}/core.py" in names
-    # nothing of another component, nothing of the tooling
-    assert not [n for n in names if "/gyroalign/" in n or "gyroalign_components" in n]
+    # nothing of another component, nothing of the tooling, not the shared package itself
+    others = [f"resources/{fmu_build.package_name(o)}/" for o in NAMES if o != name]
+    assert not [n for n in names if n.startswith(("resources/gyroalign/", "resources/gyroalign_components/",
+                                                  *others))]
     md = read_model_description(str(fmu))
     cls = system.core_class(name)
     params = [n for p in cls.PORTS if p.causality == "parameter" for n in p.scalar_names()]
