@@ -8,7 +8,6 @@ keeps pythonfmu's stock binary, with a warning.
 """
 from __future__ import annotations
 
-import json  # noqa: F401  (python_record is JSON-serialisable: the build hashes it)
 import os
 import platform
 import shlex

@@ -74,47 +74,47 @@ def _beyond(p, i: int, values: list) -> list:
         ([] if hi is None else [math.nextafter(float(hi), math.inf)])
 
 
+def _elements(name: str, causality: str):
+    """(port, element index, FMI name) of every element of component ``name``'s ports of ``causality``."""
+    for p in system.core_class(name).PORTS:
+        if p.causality == causality:
+            for i, n in enumerate(p.scalar_names()):
+                yield p, i, n
+
+
 def parameter_cases(name: str) -> list[Case]:
     """The parameter cases of component ``name``, from its PORTS."""
-    cls = system.core_class(name)
     out = []
-    for p in cls.PORTS:
-        if p.causality != "parameter":
+    for p, i, n in _elements(name, "parameter"):
+        if p.type == "Boolean":
+            out += [Case(name, "parameter", n, v, "error") for v in (2, -1)]
             continue
-        for i, n in enumerate(p.scalar_names()):
-            if p.type == "Boolean":
-                out += [Case(name, "parameter", n, v, "error") for v in (2, -1)]
-                continue
-            if p.type == "String":
-                out += [Case(name, "parameter", n, v, "ok-or-named-error") for v in ("%s%s%s%n", "no such value")]
-                continue
-            lo, hi = p.bounds(i)
-            values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
-            if p.type == "Integer":
-                values = [v for v in values if math.isfinite(v)]
-                values = sorted({int(math.floor(v)) if v != 1e308 else 2**31 - 1 for v in values}
-                                | ({int(lo) - 1} if lo is not None else set()) | ({int(hi) + 1} if hi is not None
-                                                                                   else set()))
-                values = [v for v in values if -2**31 <= v < 2**31]
-            for v in values:
-                expect = "ok-or-named-error" if p.contains(v, i) else "error"
-                out.append(Case(name, "parameter", n, _encode(float(v) if p.type == "Real" else v), expect))
+        if p.type == "String":
+            out += [Case(name, "parameter", n, v, "ok-or-named-error") for v in ("%s%s%s%n", "no such value")]
+            continue
+        lo, hi = p.bounds(i)
+        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
+        if p.type == "Integer":
+            values = [v for v in values if math.isfinite(v)]
+            values = sorted({int(math.floor(v)) if v != 1e308 else 2**31 - 1 for v in values}
+                            | ({int(lo) - 1} if lo is not None else set()) | ({int(hi) + 1} if hi is not None
+                                                                               else set()))
+            values = [v for v in values if -2**31 <= v < 2**31]
+        for v in values:
+            expect = "ok-or-named-error" if p.contains(v, i) else "error"
+            out.append(Case(name, "parameter", n, _encode(float(v) if p.type == "Real" else v), expect))
     return out
 
 
 def input_cases(name: str) -> list[Case]:
     """The input cases of component ``name``: every element beyond its range and non-finite."""
-    cls = system.core_class(name)
     out = []
-    for p in cls.PORTS:
-        if p.causality != "input":
+    for p, i, n in _elements(name, "input"):
+        if p.type == "Boolean":
+            out += [Case(name, "input", n, v, "discard") for v in (2, -1, 7)]
             continue
-        for i, n in enumerate(p.scalar_names()):
-            if p.type == "Boolean":
-                out += [Case(name, "input", n, v, "discard") for v in (2, -1, 7)]
-                continue
-            values = _beyond(p, i, [math.nan, math.inf, -math.inf, 1e308])
-            out += [Case(name, "input", n, _encode(float(v)), "discard") for v in values]
+        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 1e308])
+        out += [Case(name, "input", n, _encode(float(v)), "discard") for v in values]
     return out
 
 

@@ -41,7 +41,7 @@ from .ssp_system import (
     read_system,
     resolve_scenario,
 )
-from .stepping import TIME_GRIDS, communication_points  # noqa: F401  (part of the master's API)
+from .stepping import TIME_GRIDS
 
 MASTERS = ("gauss-seidel", "jacobi")
 def _load(inst: Component, workdir: Path) -> None:
@@ -102,7 +102,7 @@ def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float
     every connector (or the names in ``record``), one row per communication
     point, the first at t = 0 after the initial exchange. ``output``: also
     write it as CSV (``name [unit]`` header), atomically. ``time_grid``: see
-    ``communication_points`` (``ns`` reproduces OSP libcosim's step times).
+    ``stepping.communication_points`` (``ns`` reproduces OSP libcosim's step times).
     One run of a ``System``; for many runs of one scenario keep a ``System``.
     """
     _check_options(master, dt, time_grid)

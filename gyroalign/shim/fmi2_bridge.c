@@ -640,8 +640,6 @@ static fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
     Snapshot *snap = state;
     if (!snap || !snap->slave)
         return say(x, fmi2Error, "%s: fmi2SetFMUstate: not a state of this FMU", x->name);
-    if (!ALLOWED(S_INSTANTIATED, S_INIT, S_STEP, S_TERMINATED, S_ERROR))
-        return refuse(x, "fmi2SetFMUstate");
     PyGILState_STATE g = PyGILState_Ensure();
     fmi2Status s = call(x, "_set_fmu_state", PyTuple_Pack(1, snap->slave));
     PyGILState_Release(g);

@@ -151,13 +151,8 @@ class CoreSlave(Fmi2Slave):
             if p.type == "String":
                 kw[p.name] = self._s[vr0]
                 continue
-            vals = self._v[vr0:vr0 + p.size]
-            if p.type == "Integer":
-                kw[p.name] = float(vals[0])  # the core checks that it is whole and in range
-            elif p.type == "Boolean":
-                kw[p.name] = float(vals[0])  # the core checks 0 or 1
-            else:
-                kw[p.name] = vals.reshape(p.shape).copy() if p.shape else float(vals[0])
+            vals = self._v[vr0:vr0 + p.size]  # an Integer or Boolean as stored: the core checks whole / 0 or 1
+            kw[p.name] = vals.reshape(p.shape).copy() if p.shape else float(vals[0])
         try:
             self._core = self.CORE(**kw)
             self._k = 0
