@@ -39,11 +39,16 @@ def c_compiler() -> list[str] | None:
         warnings.warn(f"no Python.h in {sysconfig.get_paths()['include']} (install the Python headers): {stock}",
                       stacklevel=2)
         return None
-    cmd = shlex.split(os.environ.get("CC", "")) or [shutil.which("cc") or shutil.which("gcc") or "cc"]
+    cmd = compiler_command()
     if shutil.which(cmd[0]) is None:
         warnings.warn(f"no C compiler found ({cmd[0]!r}; set CC): {stock}", stacklevel=2)
         return None
     return cmd
+
+
+def compiler_command() -> list[str]:
+    """The C compiler's command: $CC, else cc or gcc, whichever is on PATH (cc if neither is)."""
+    return shlex.split(os.environ.get("CC", "")) or [shutil.which("cc") or shutil.which("gcc") or "cc"]
 
 
 def python_record() -> dict:

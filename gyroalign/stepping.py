@@ -18,7 +18,7 @@ import ctypes
 import numpy as np
 from fmpy.fmi2 import FMU2Slave
 
-from . import progress
+from . import native_loop, progress
 from .ssp_system import TYPES, Component, Connector, SimulationError, convert
 
 TIME_GRIDS = ("uniform", "ns")
@@ -167,16 +167,14 @@ def connect(instances, plan, rows: int, master: str) -> list[Stepper]:
     return steppers
 
 
-def run(instances, plan, n_steps, dt, master, show_progress, time_grid) -> np.ndarray:
-    """Step ``instances`` (initialised) ``n_steps`` times; the recorded connectors of ``plan``."""
-    times, hs = communication_points(n_steps, dt, time_grid)
-    steppers = connect(instances, plan, n_steps + 1, master)
+def _python_loop(steppers, times, hs, master, bar, every) -> None:
+    """The loop in Python (native_loop's C loop does the same): the initial exchange, then Gauss–Seidel
+    or Jacobi steps."""
     for s in steppers:  # initial exchange: outputs at t = 0, in data-flow order
         s.fetch(0, 0.0)
     for s in steppers:
         s.exchange(0, 0.0)
-    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
-    every = max(n_steps // 100, 1)
+    n_steps = len(hs)
     for k in range(n_steps):
         t, h, r = times[k], hs[k], k + 1
         if master == "gauss-seidel":
@@ -193,6 +191,31 @@ def run(instances, plan, n_steps, dt, master, show_progress, time_grid) -> np.nd
                 s.fetch(r, t)
         if r % every == 0 or r == n_steps:
             bar.update(r - bar.n)
+
+
+def run(instances, plan, n_steps, dt, master, show_progress, time_grid, native: bool = True) -> np.ndarray:
+    """Step ``instances`` (initialised) ``n_steps`` times; the recorded connectors of ``plan``. The loop
+    runs in C (native_loop) when it can be compiled, unless ``native`` is False; both give the same bits."""
+    times, hs = communication_points(n_steps, dt, time_grid)
+    steppers = connect(instances, plan, n_steps + 1, master)
+    lib = native_loop.library() if native else None
+    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
+    every = max(n_steps // 100, 1)
+    if lib is None:
+        _python_loop(steppers, times, hs, master, bar, every)
+    else:
+        loop = native_loop.Loop(lib, steppers)
+        t_k, h_k = np.array(times, dtype=np.float64), np.array(hs, dtype=np.float64)
+        failed = loop.initial()
+        for k0 in range(0, n_steps, every):
+            if failed:
+                break
+            k1 = min(k0 + every, n_steps)
+            failed = loop.run(t_k, h_k, k0, k1, master == "jacobi")
+            bar.update(k1 - bar.n)
+        if failed:
+            function, s, t = failed
+            raise status_error(s.inst, function, t)
     bar.close()
     out = np.empty(n_steps + 1, dtype=[(f, float) for f in plan["fields"]])
     out["time"] = times

@@ -210,3 +210,27 @@ def test_parameters_and_ssv_override_the_bindings(ssp_dir, tmp_path):
     r = master.simulate(ssp_dir / "pitch_sin.ssp", stop_time=2.0, parameters={"motion_profile.t_rest": 0.5},
                         progress=False, record=["motion_profile.running"])
     assert abs(r["time"][np.argmax(r["motion_profile.running"] > 0)] - 0.5) <= 0.01 + 1e-12
+
+
+@pytest.mark.parametrize("name", ["gauss-seidel", "jacobi"])
+def test_the_c_loop_equals_the_python_loop(ssp_dir, monkeypatch, name):
+    """The master's inner loop in C (native_loop) and in Python give the same bits, and a run that fails
+    (the heave drives the plate into the base: pos_cmd z <= 0 is refused) fails at the same step with
+    the same message."""
+    from gyroalign import native_loop, stepping
+
+    assert native_loop.library() is not None  # the suite has a C compiler
+    run = stepping.run
+    bad = {"motion_profile.scenario": "heave_sin", "motion_profile.heave_amplitude": 0.5,
+           "motion_profile.t_rest": 0.05, "motion_profile.t_ramp": 0.05, "motion_profile.period": 0.5}
+    results = {}
+    for native in (True, False):
+        monkeypatch.setattr(stepping, "run", lambda *a, native=native, **k: run(*a, native=native, **k))
+        results[native] = master.simulate(ssp_dir / "pitch_sin.ssp", stop_time=2.0, master=name, progress=False)
+        with pytest.raises(master.SimulationError) as e:
+            master.simulate(ssp_dir / "pitch_sin.ssp", stop_time=2.0, master=name, parameters=bad, progress=False)
+        results[native, "error"] = str(e.value)
+    a, b = results[True], results[False]
+    assert a.dtype == b.dtype and all(np.array_equal(a[f], b[f]) for f in a.dtype.names)
+    assert results[True, "error"] == results[False, "error"]
+    assert re.search(r"platform: fmi2DoStep failed at t=\S+ s: .*pos_cmd\[3\]", results[True, "error"])
