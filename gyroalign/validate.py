@@ -8,7 +8,7 @@ weighting away from its floor, the transmissions ringing). A reference holds one
 row per communication point t_k = k·dt: ``time``, the component's inputs u_k
 (FMI names; held over [t_k, t_k+1]; the last row is not used) and its outputs
 y(t_k) (row 0: after initialisation), written with 17 significant digits so
-every double round-trips exactly (gzip, no timestamp: the same bytes for the
+every double round-trips exactly (gzip, no timestamp, no file name: the same bytes for the
 same numbers). The inputs are recorded from the monolithic chain
 (``gyroalign.chain.run_chain``), i.e. what the upstream cores feed the
 component; the FMU gets that experiment's parameter values too.
@@ -79,7 +79,8 @@ def plot_reference(name: str) -> Path:
 def write_reference(path: Path, time, in_names, u, out_names, y) -> None:
     data = np.column_stack([time, u, y]) if len(in_names) else np.column_stack([time, y])
     header = ",".join(["time", *in_names, *out_names])
-    with replacing(path) as tmp, open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+    with replacing(path) as tmp, open(tmp, "wb") as raw, \
+            gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as f:  # no name, no time in the header
         np.savetxt(f, data, fmt="%.17g", delimiter=",", header=header, comments="")
 
 

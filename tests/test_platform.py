@@ -59,6 +59,34 @@ def test_warm_start_iterations():
     assert max(iters) <= 4
 
 
+def test_tracking_predicts_a_smooth_motion():
+    """ForwardKinematics.track along a 10° pitch sine (joints from the IK, analytic Jacobian evaluated at
+    each solution, as the core does for the real mechanism): every pose equals the IK's to the tolerance,
+    and the prediction (the linear map of the joints' change plus what it missed on the last step) starts
+    Newton over 10⁴ times closer than the last pose does."""
+    t = np.arange(0, 3, T)
+    poses = np.tile(HOME, (t.size, 1))
+    poses[:, 4] = math.radians(10) * np.sin(2 * math.pi * t / 3)
+    fk = kin.ForwardKinematics(GEOM, 1e-12, 20)
+    q = kin.inverse_kinematics(GEOM, HOME)
+    fk.linearise(HOME, q)
+    fk.start(HOME, q)
+    start, last, iters = [], [], []
+    for k, P in enumerate(poses[1:]):
+        q = kin.inverse_kinematics(GEOM, P)
+        X0 = fk.predict(q)
+        if k >= 2:
+            start.append(np.max(np.abs(np.array(X0) - P)))
+            last.append(np.max(np.abs(poses[k] - P)))
+        X, it, ok = fk.track(q)
+        assert ok and np.max(np.abs(np.array(X) - P)) <= 2e-12  # the remaining error is an estimate
+        fk.linearise(X, q)
+        iters.append(it)
+    print(f"\ntracked FK along pitch_sin: start error max {max(start):.1e} (last pose {max(last):.1e}), "
+          f"iterations {np.bincount(iters)} (index = count)")
+    assert max(start) <= 1e-4 * max(last) and max(iters) <= 3
+
+
 def test_numeric_jacobian_matches_eq_2_13():
     for X in random_poses(50, seed=1):
         q = kin.inverse_kinematics(GEOM, X)
@@ -288,12 +316,13 @@ def test_backlash_is_a_dead_band_of_its_width():
 
 
 def test_platform_fk_equals_thesis_newton():
-    """The core keeps the FK Jacobian across steps and starts from an extrapolated pose; each step's FK pose
-    equals a from-scratch Newton solve (Jacobian evaluated at the start, the last FK pose) to within fk_tol."""
+    """The core keeps the FK Jacobian across steps and starts from a predicted pose; each step's FK pose
+    equals a from-scratch Newton solve (Jacobian evaluated at the start, the last FK pose), converged far
+    tighter, to within fk_tol (the core's estimate of its remaining error holds)."""
     Y, _, _ = pitch_run(6.0)
     errs, iters = [], []
     for k in range(1, len(Y)):
-        X, it, ok = kin.forward_kinematics(GEOM, Y[k, 15:21], Y[k - 1, 9:15], 1e-10, 20, 1e-7)
+        X, it, ok = kin.forward_kinematics(GEOM, Y[k, 15:21], Y[k - 1, 9:15], 1e-14, 30, 1e-7)
         assert ok
         errs.append(np.max(np.abs(np.array(X) - Y[k, 9:15])))
         iters.append(it)

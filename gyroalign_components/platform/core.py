@@ -29,7 +29,7 @@ from .transmission import Transmission
 
 JOINTS = ("l1", "l2", "l3", "s1", "s2", "s3")
 DEG = math.pi / 180.0
-TRUTH_TOL = 1e-13  # Newton step at which the real mechanism's pose counts as solved (m, rad)
+TRUTH_TOL = 1e-12  # estimated remaining error at which the real mechanism's pose counts as solved (m, rad)
 MAX_CONDITION = 1e6  # a home-pose joint Jacobian worse than this is a singular geometry
 BACKLASH = (0.3e-3,) * 6  # m: play of screw, nut, couplings and joints of a lab machine
 TRANSMISSION_FREQUENCY = (4.0, 4.6, 5.3, 3.0, 3.5, 4.1)  # Hz: all different, so the load sides are not in sync
@@ -75,7 +75,8 @@ class Platform(Core):
              (0.03, 0.03, 0.03), shape=(3,), labels=EULER, min=1e-3, max=10.0),
         Port("mode_axes", "parameter", "Z-Y-X angles of the structural modes' axes from the body axes", "rad",
              MODE_AXES, shape=(3,), display_unit="deg", labels=EULER, min=-math.pi, max=math.pi),
-        Port("fk_tol", "parameter", "FK Newton tolerance: the largest element of a step, compared in SI units "
+        Port("fk_tol", "parameter", "FK Newton tolerance: the largest element of the estimated remaining error, "
+             "theta/(1 - theta) times the last step with theta the contraction of the last two, in SI units "
              "(metres for x, y, z, radians for the angles)", "1", 1e-10, min=1e-15, max=1e-3),
         Port("fk_max_iter", "parameter", "FK Newton iteration limit", "", 20, type="Integer", min=1, max=1000),
         Port("fk_jacobian_step", "parameter", "FK forward-difference step of the numerical Jacobian", "1", 1e-7,
@@ -159,11 +160,13 @@ class Platform(Core):
         X, _, ok = self.truth.solve(self.q, self.home)
         assert ok, "real mechanism has no pose at home"
         self.truth.linearise(X, self.q)
+        self.truth.start(X, self.q)
+        self.fk.start(self.home, self.q)
         self.X_mech, self.Xdot_mech = X, [0.0] * 6
         self.omega_mech = [0.0] * 3
         self.delta = [0.0] * 3
         self.eta, self.eta_dot = [0.0] * 3, [0.0] * 3
-        self.X_fk = self.X_fk_prev = list(self.home)
+        self.X_fk = list(self.home)
         self.R_prev = self._true_rotation()
         self.y = self._outputs(*self._measure(self.q), saturated=False, dt=0.0)
 
@@ -181,10 +184,10 @@ class Platform(Core):
         return self.y
 
     def _mechanism(self, u: list, qdot_load: list, dt: float) -> None:
-        """Real mechanism pose and rate from the load-side joints; the structural mode driven by the
-        mechanism's mean angular acceleration over the step, α = Δω/dt (zero-order hold)."""
-        X0 = [x + v * dt for x, v in zip(self.X_mech, self.Xdot_mech)]
-        X, _, ok = self.truth.solve(self.q_load, X0)
+        """Real mechanism pose (tracked from the last one) and rate from the load-side joints; the
+        structural mode driven by the mechanism's mean angular acceleration over the step, α = Δω/dt
+        (zero-order hold)."""
+        X, _, ok = self.truth.track(self.q_load)
         if not ok:
             raise InputError("pos_cmd, att_cmd", np.array(u), "drives the real mechanism out of its assembly")
         self.truth.linearise(X, self.q_load)  # analytic Φ_X at the solution: eq. 2.8 and the next step's solve
@@ -203,13 +206,13 @@ class Platform(Core):
 
     def _measure(self, q_cmd):
         """Quantised motor-side joints (the encoders) and the nominal FK of them (fk_source = encoders) or of
-        the commanded joints q_cmd (command), started from the linear extrapolation of the last two good FK
-        poses (after a failure, from the last good pose)."""
+        the commanded joints q_cmd (command), tracked from the last good FK pose (kinematics.ForwardKinematics.
+        track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
         q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
-        X0 = [2.0 * a - b for a, b in zip(self.X_fk, self.X_fk_prev)]
-        X, it, ok = self.fk.solve(q_fk, X0)
-        self.X_fk_prev, self.X_fk = self.X_fk, (X if ok else self.X_fk)
+        X, it, ok = self.fk.track(q_fk)
+        if ok:
+            self.X_fk = X
         return q_meas, it, ok
 
     def _true_rotation(self) -> tuple[float, ...]:

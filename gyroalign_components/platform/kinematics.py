@@ -184,15 +184,46 @@ class ForwardKinematics:
     hand is kept while each step is at most CONTRACTION times the previous one (near the solution a step
     then costs one evaluation of Φ); a step that shrinks less is recomputed with the Jacobian at the
     current iterate, which is then kept, also for the next solve (warm-started solves of a smooth motion
-    then need a new Jacobian only now and then). Converged when a step is at most tol in every element
-    (m, rad); the remaining error is then about CONTRACTION·tol or less. A solution on another assembly
-    branch is a failure: the plate must stay above the base (z > 0) and within BRANCH_JUMP of the start
-    pose in every element. A failed solve drops the Jacobian.
+    then need a new Jacobian only now and then). Converged when the remaining error, estimated from
+    the contraction θ = |ΔX_k|/|ΔX_k−1| of the last two chord steps as θ/(1 − θ)·|ΔX_k| (without two:
+    |ΔX_k|; a step with a new Jacobian is no chord step), is at most tol in every element (m, rad). A
+    solution on another assembly branch is a failure: the plate must stay above the base (z > 0) and
+    within BRANCH_JUMP of the start pose in every element. A failed solve drops the Jacobian.
+
+    ``track`` follows a motion: each solve starts from ``predict``, the last solution moved by the
+    linear map of the joints' change plus what that map missed on the last step.
     """
 
     def __init__(self, geom: Geometry, tol: float, max_iter: int, h: float = 0.0):
         self.geom, self.tol, self.max_iter, self.h = geom, tol, max_iter, h
         self.J_inv = None
+        self.X = self.q = None  # the last solution tracked and its joints
+        self.drift = [0.0] * 6  # c: the part of the last tracked step the linear map missed
+
+    def start(self, X, q) -> None:
+        """Track from the solution X at the joints q."""
+        self.X, self.q, self.drift = list(X), list(q), [0.0] * 6
+
+    def predict(self, q) -> list[float]:
+        """X₀ = X_k + L·(q − q_k) + c_k, L = −Φ_X⁻¹Φ_q (eq. 2.8, the Jacobian at hand) and c_k what the same
+        kind of prediction missed on the last step (c_k = c_k−1 + X_k − X₀,k: the map's error of a
+        smooth motion varies slowly). Without a Jacobian at hand: X_k."""
+        if self.J_inv is None:
+            return list(self.X)
+        d = rate(self.J_inv, self.q, [a - b for a, b in zip(q, self.q)])
+        return [x + v + c for x, v, c in zip(self.X, d, self.drift)]
+
+    def track(self, q):
+        """``solve`` at the joints q from ``predict(q)``; a converged solution becomes the last one (a failed
+        one leaves the last solution and forgets c). (X list, iterations, converged)."""
+        X0 = self.predict(q)
+        X, it, ok = self.solve(q, X0)
+        if ok:
+            self.drift = [c + x - x0 for c, x, x0 in zip(self.drift, X, X0)]
+            self.X, self.q = X, list(q)
+        else:
+            self.drift = [0.0] * 6
+        return X, it, ok
 
     def linearise(self, X, q) -> None:
         """Evaluate Φ_X at X and keep its inverse. Raises LinAlgError if singular."""
@@ -211,6 +242,7 @@ class ForwardKinematics:
                 step = size(dX)
                 if not fresh and not step <= CONTRACTION * last:
                     self.linearise(X, q)
+                    fresh = True
                     dX = times(self.J_inv, F)
                     step = size(dX)
             except np.linalg.LinAlgError:
@@ -218,11 +250,13 @@ class ForwardKinematics:
             X = [x - d for x, d in zip(X, dX)]
             if not step <= 1e3:  # not finite or a jump far out of any workspace: diverging
                 break
-            if step <= self.tol:
+            theta = step / last  # contraction of two chord steps with one Jacobian (last = inf if not)
+            error = step if theta == 0.0 else theta / (1.0 - theta) * step if theta < 1.0 else math.inf
+            if error <= self.tol:
                 if X[2] > 0.0 and max(abs(a - b) for a, b in zip(X, X0)) <= BRANCH_JUMP:
                     return X, it, True
                 break  # converged on another assembly branch (plate below the base, or far from the start)
-            last = step
+            last = math.inf if fresh else step
         self.J_inv = None
         return X, it, False
 
