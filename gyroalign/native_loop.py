@@ -1,12 +1,12 @@
 """The master's inner loop in C (gyroalign/shim/cosim_loop.c), for ``stepping.run``.
 
 Compiled once per source and compiler into the user's cache folder ($XDG_CACHE_HOME/gyroalign, else
-~/.cache/gyroalign; written to a temporary name and renamed, so parallel workers never load half a
-file) and loaded with the GIL kept during its calls (``ctypes.PyDLL``). It takes the steppers' buffers,
-connections and FMI function addresses as they are and calls them as ``Stepper`` does, so its results
-are the Python loop's bit for bit; it removes a foreign call per FMI call (about 1 µs each through
-ctypes). Without a C compiler, or if it cannot be built or loaded, ``library()`` is None and the master
-runs the Python loop.
+~/.cache/gyroalign, else a folder in the temporary one; written to a temporary name and renamed, so
+parallel workers never load half a file) and loaded with the GIL kept during its calls
+(``ctypes.PyDLL``). It takes the steppers' buffers, connections and FMI function addresses as they are
+and calls them as ``Stepper`` does, so its results are the Python loop's bit for bit; it removes a
+foreign call per FMI call (about 1 µs each through ctypes). Without a C compiler, or if it cannot be
+built or loaded, ``library()`` is None and the master runs the Python loop.
 """
 from __future__ import annotations
 
@@ -40,8 +40,10 @@ class Unit(ctypes.Structure):
                 ("gets", POINTER(Call)), ("n_copies", c_int), ("n_sets", c_int), ("n_gets", c_int)]
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gyroalign"
+def cache_dirs() -> list[Path]:
+    """Where the compiled loop may go: the user's cache, else a folder of this user's in the temporary one."""
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gyroalign"
+    return [home, Path(tempfile.gettempdir()) / f"gyroalign-{os.getuid()}"]
 
 
 @functools.cache
@@ -49,26 +51,35 @@ def library():
     """The compiled loop with its argument types, or None (no compiler, or it failed: the Python loop runs)."""
     source = paths.shim_dir() / SOURCE
     cc = bridge.compiler_command()
-    tag = hashlib.sha256(source.read_bytes() + " ".join(cc).encode()).hexdigest()[:16]
-    target = cache_dir() / f"cosim_loop-{tag}.so"
-    try:
-        if not target.exists():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-            os.close(fd)
-            run = subprocess.run([*cc, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
-                                  "-fvisibility=hidden", "-o", tmp, str(source)], capture_output=True, text=True)
-            if run.returncode != 0:
-                os.unlink(tmp)
-                return None
-            os.replace(tmp, target)
-        lib = ctypes.PyDLL(str(target))
-    except OSError:
+    name = f"cosim_loop-{hashlib.sha256(source.read_bytes() + ' '.join(cc).encode()).hexdigest()[:16]}.so"
+    for folder in cache_dirs():
+        try:
+            lib = ctypes.PyDLL(str(_compiled(cc, source, folder / name)))
+            break
+        except (OSError, subprocess.CalledProcessError):
+            continue
+    else:
         return None
     lib.ga_initial.argtypes = [POINTER(Unit), c_int, POINTER(c_int)]
     lib.ga_run.argtypes = [POINTER(Unit), c_int, c_void_p, c_void_p, c_long, c_long, c_int, POINTER(c_int),
                            POINTER(c_long)]
     return lib
+
+
+def _compiled(cc: list[str], source: Path, target: Path) -> Path:
+    """``target`` compiled from ``source`` unless it exists (written under a temporary name, then renamed)."""
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+        os.close(fd)
+        try:
+            subprocess.run([*cc, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
+                            "-fvisibility=hidden", "-o", tmp, str(source)], capture_output=True, check=True)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return target
 
 
 class Loop:
