@@ -37,6 +37,7 @@ import bench_fmus
 import numpy as np
 
 from gyroalign import build, chain, experiments, master, stepping, system
+from gyroalign_components.platform.core import TRUTH_TOL
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Speed"
@@ -151,11 +152,17 @@ def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fm
     for name, cls in system.COMPONENTS.items():
         m[f"cycle.{name}"] = bench_fmus.bench(name, fmus / f"{cls}.fmu", u[name])
     ref, m["chain"], m["chain_cpu"] = timed(lambda: chain.run_chain(params, T))
-    runs = {"gs": ("gauss-seidel", "uniform"), "ns": ("gauss-seidel", "ns"), "jacobi": ("jacobi", "uniform")}
+    runs = {"gs": ("gauss-seidel", "uniform", True), "ns": ("gauss-seidel", "ns", True),
+            "jacobi": ("jacobi", "uniform", True), "gs_py": ("gauss-seidel", "uniform", False)}
     out = {}
-    for key, (how, grid) in runs.items():
-        out[key], m[key], m[f"{key}_cpu"] = timed(lambda how=how, grid=grid: sim.simulate(
-            T, master=how, progress=False, time_grid=grid))
+    run = stepping.run
+    for key, (how, grid, native) in runs.items():
+        stepping.run = lambda *a, native=native, **k: run(*a, native=native, **k)
+        try:
+            out[key], m[key], m[f"{key}_cpu"] = timed(lambda how=how, grid=grid: sim.simulate(
+                T, master=how, progress=False, time_grid=grid))
+        finally:
+            stepping.run = run
     (m["cosim_setup"], m["cosim_setup_cpu"]), (m["cosim"], m["cosim_cpu"]) = libcosim(ssp, n)
     _, m["setup"], m["setup_cpu"] = timed(lambda: master.simulate(ssp, stop_time=0.0, progress=False))
     _, m["warm"], m["warm_cpu"] = timed(lambda: sim.simulate(0.0, progress=False))
@@ -207,6 +214,7 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
     ]
     rows = (("monolithic chain (same cores, no FMI)", "chain", True),
             ("our master, Gauss-Seidel, uniform clock", "gs", True),
+            ("the same with the Python loop (no C compiler)", "gs_py", True),
             ("our master, Gauss-Seidel, libcosim's ns clock", "ns", True),
             ("our master, Jacobi, uniform clock", "jacobi", True),
             ("OSP libcosim (Jacobi, ns clock), its steps", "cosim", True),
@@ -240,21 +248,29 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
     newton = [(a + b) * c + (d + e) * g for a, b, c, d, e, g in
               zip(f["truth_iter"], f["fk_iter"], f["iteration"], f["truth_lin"], f["fk_lin"], f["linearisation"])]
     fmi = [a * b for a, b in zip(f["calls"], f["call"])]
+    loop_gain = [a - b for a, b in zip(us["gs_py_cpu"], us["gs_cpu"])]
     lines += [
         "",
         "### Floors: what a step is made of (CPU µs)",
         "",
         f"- Platform, per step: {spread(f['truth_iter'], '{:.2f}')} Newton iterations of the real mechanism "
-        f"(tolerance 1e-13) and {spread(f['fk_iter'], '{:.2f}')} of the FK, {spread(f['truth_lin'], '{:.2f}')} + "
+        f"(tolerance {TRUTH_TOL:g}) and {spread(f['fk_iter'], '{:.2f}')} of the FK, "
+        f"{spread(f['truth_lin'], '{:.2f}')} + "
         f"{spread(f['fk_lin'], '{:.3f}')} linearisations (analytic Φ_X and its inverse: the truth's at every "
         f"solution, for the rate of eq. 2.8). One iteration (Φ, Φ_X⁻¹Φ, its size) {spread(f['iteration'])} µs, "
         f"one linearisation {spread(f['linearisation'])} µs, the IK {spread(f['ik'])} µs: the solves alone "
         f"{spread(newton)} µs of the core's {spread(col['core_cpu.platform'])} µs.",
         f"- Plain Python: one float multiply-add {spread(f['flop'], '{:.3f}')} µs; one numpy call on 3 elements "
         f"(ndarray.sum) {spread(f['numpy'], '{:.2f}')} µs. An iteration is about 150 float operations.",
-        f"- FMI: our master makes {f['calls'][0]:.0f} foreign calls per step (memmoves of the wiring, "
-        f"fmi2Set/GetXXX per type and FMU, fmi2DoStep), {spread(f['call'], '{:.2f}')} µs each through ctypes: "
-        f"{spread(fmi, '{:.0f}')} µs per step before any Python of the FMUs runs.",
+        f"- FMI: our master makes {f['calls'][0]:.0f} calls per step (memmoves of the wiring, fmi2Set/GetXXX per "
+        f"type and FMU, fmi2DoStep). From Python each would cost {spread(f['call'], '{:.2f}')} µs through ctypes "
+        f"({spread(fmi, '{:.0f}')} µs per step); the C loop (gyroalign/shim/cosim_loop.c) makes them without: "
+        f"Python loop − C loop {spread(loop_gain, '{:.1f}')} µs per step (CPU).",
+        f"- 100× real time leaves {1e4 / 100:g} µs per step for five cores and the master. The Platform's two "
+        f"Newton solves and its linearisation alone cost {spread(newton, '{:.0f}')} µs at the iteration counts above; "
+        f"the cores together {spread(cores, '{:.0f}')} µs. In plain Python an iteration (≈150 float operations "
+        f"and their list handling) is {spread(f['iteration'])} µs and a numpy call is no cheaper on 3 or 6 "
+        "elements, so the cores stay above 100 µs without compiled model code; the master is not the limit.",
     ]
     if hours:
         h = {k: [x[k] for x in hours] for k in hours[0]}
