@@ -10,8 +10,8 @@ Per round (``--rounds``, the measurements interleaved, so a change of the machin
   (libcosimpy, in process) on the same .ssp, its set-up (``from_ssp_file``) apart from its steps; our
   set-up (``master.simulate`` to stop time 0: read the .ssp, unpack, load, instantiate, initialise) and
   that of a loaded ``master.System`` (instantiate, initialise: what a batch worker pays per run);
-- with ``--hour-rounds`` of them: a 1 h run in a child process (``master.simulate(..., output=CSV)``):
-  wall, CPU and peak memory (the child's maximum RSS).
+- with ``--hour-rounds`` of them: a 1 h run in a child process, streamed to CSV
+  (``master.simulate(..., output=CSV, keep=False)``): wall, CPU and peak memory (the child's maximum RSS).
 
 Wall time and CPU time of this process beside it: the machine is shared (several agents on two
 cores), so the wall time includes the time others held the cores; the CPU time does not (it still grows
@@ -48,7 +48,7 @@ HOUR_SCRIPT = """
 import sys, time
 from gyroalign import master
 t = time.perf_counter()
-master.simulate(sys.argv[1], stop_time=float(sys.argv[2]), output=sys.argv[3], progress=False)
+master.simulate(sys.argv[1], stop_time=float(sys.argv[2]), output=sys.argv[3], progress=False, keep=False)
 print(time.perf_counter() - t)
 """
 
@@ -276,7 +276,7 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
         h = {k: [x[k] for x in hours] for k in hours[0]}
         lines += [
             "",
-            f"### A {args.hour:g} s run (child process, every signal recorded and written to CSV)",
+            f"### A {args.hour:g} s run (child process, every signal streamed to CSV: keep=False)",
             "",
             f"- wall {spread(h['wall'])} s (simulate + CSV {spread(h['sim'])} s), CPU {spread(h['cpu'])} s; "
             f"{spread([args.hour / x for x in h['wall']], '{:.1f}')} × real time",

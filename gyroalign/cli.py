@@ -57,6 +57,9 @@ def cmd_simulate(sub) -> None:
                         "for every element)")
     p.add_argument("--print-score", action="store_true",
                    help="print RMS / max / drift of every attitude estimate against the truth")
+    p.add_argument("--stream", action="store_true",
+                   help="write the rows to the CSV as they are computed, holding 1 %% of the run at a time "
+                        "(for long runs; not with --print-score)")
 
     def run(args) -> int:
         from . import batch, master
@@ -65,16 +68,20 @@ def cmd_simulate(sub) -> None:
         if out is None:  # default: results/<scenario>.csv in the current folder, created if need be
             out = Path("results") / f"{Path(str(args.scenario)).stem}.csv"
             out.parent.mkdir(exist_ok=True)
+        if args.stream and args.print_score:
+            print("error: --print-score needs the run in memory: not with --stream", file=sys.stderr)
+            return 2
         try:
             sets = dict(batch.parse_set(t) for t in args.sets)
             with master.System(args.scenario) as s:
                 names = batch.expand(sets, s.parameter_names())
                 r = s.simulate(args.stop_time, args.master, out, ssv=args.ssv,
-                               parameters={n: v for given, v in sets.items() for n in names[given]})
+                               parameters={n: v for given, v in sets.items() for n in names[given]},
+                               keep=not args.stream)
         except (master.SimulationError, batch.BatchError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        print(f"{len(r) - 1} steps, {len(r.dtype.names) - 1} signals -> {out}")
+        print(f"streamed -> {out}" if r is None else f"{len(r) - 1} steps, {len(r.dtype.names) - 1} signals -> {out}")
         if args.print_score:
             print(score_table(batch.score_row(r)))
         return 0

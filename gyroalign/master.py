@@ -14,6 +14,7 @@ Per run (all checks before the first step):
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tempfile
@@ -31,7 +32,7 @@ from fmpy.fmi2 import (
 )
 
 from . import experiments, stepping, system
-from .result_csv import write_csv
+from .result_csv import csv_writer, write_csv
 from .ssp_system import (
     Component,
     SimulationError,
@@ -94,20 +95,23 @@ def _check_options(master: str, dt, time_grid: str) -> None:
 def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float | None = None,
              master: str = "gauss-seidel", output: str | os.PathLike | None = None,
              record: list[str] | None = None, ssv=None, parameters: dict | None = None,
-             dt: float = system.DT, progress: bool | None = None, time_grid: str = "uniform") -> np.ndarray:
+             dt: float = system.DT, progress: bool | None = None, time_grid: str = "uniform",
+             keep: bool = True) -> np.ndarray | None:
     """Co-simulate ``scenario`` (an experiment name or an .ssp path) from 0 to
     ``stop_time`` (default: the experiment's) with a fixed step ``dt``.
 
     Returns a structured array: ``time`` and ``<component>.<connector>`` for
     every connector (or the names in ``record``), one row per communication
     point, the first at t = 0 after the initial exchange. ``output``: also
-    write it as CSV (``name [unit]`` header), atomically. ``time_grid``: see
+    write it as CSV (``name [unit]`` header), atomically; with ``keep=False`` the rows are streamed
+    into it as they are computed, a chunk of 1 % of the run held at a time (memory independent of
+    the run's length), and None is returned. ``time_grid``: see
     ``stepping.communication_points`` (``ns`` reproduces OSP libcosim's step times).
     One run of a ``System``; for many runs of one scenario keep a ``System``.
     """
     _check_options(master, dt, time_grid)
     with System(scenario) as s:
-        return s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid)
+        return s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid, keep)
 
 
 class System:
@@ -155,9 +159,11 @@ class System:
     def simulate(self, stop_time: float | None = None, master: str = "gauss-seidel",
                  output: str | os.PathLike | None = None, record: list[str] | None = None, ssv=None,
                  parameters: dict | None = None, dt: float = system.DT, progress: bool | None = None,
-                 time_grid: str = "uniform") -> np.ndarray:
+                 time_grid: str = "uniform", keep: bool = True) -> np.ndarray | None:
         """One co-simulation run: the arguments and the result of the module's ``simulate``."""
         _check_options(master, dt, time_grid)
+        if not keep and output is None:
+            raise SimulationError("keep=False streams the run into output: give output")
         if output is not None and not Path(output).parent.is_dir():
             raise SimulationError(f"output folder {str(Path(output).parent)!r} does not exist")
         instances = self.instances
@@ -170,15 +176,25 @@ class System:
         if not (math.isfinite(stop_time) and stop_time >= 0):
             raise SimulationError(f"stop_time={stop_time!r}: must be finite and >= 0")
         plan = record_plan(instances, self.feeds, record)
-        _check_memory(int(round(stop_time / dt)) + 1, len(plan["fields"]), stop_time)
+        if keep:
+            _check_memory(int(round(stop_time / dt)) + 1, len(plan["fields"]), stop_time)
+        with contextlib.ExitStack() as files:
+            sink = None if keep else files.enter_context(csv_writer(output, plan["fields"], plan["units"]))
+            result = self._run(instances, values, stop_time, plan, dt, master, progress, time_grid, sink)
+        if keep and output is not None:
+            write_csv(result, plan["units"], output)
+        return result
+
+    def _run(self, instances, values, stop_time, plan, dt, master, progress, time_grid, sink):
+        """Instantiate, initialise and step every instance; free them whatever happens."""
         try:
             for inst in instances:
                 try:
                     _instantiate(inst, values[inst.name], stop_time)
                 except Exception as e:  # fmpy's FMICallException: the FMU logged why
                     raise SimulationError(f"{inst.name}: initialisation failed: {e} {' '.join(inst.log)}") from None
-            result = stepping.run(instances, plan, int(round(stop_time / dt)), dt, master,
-                                   progress, time_grid)
+            return stepping.run(instances, plan, int(round(stop_time / dt)), dt, master,
+                                progress, time_grid, sink=sink)
         finally:
             for inst in instances:
                 if inst.fmu.component is not None:
@@ -188,9 +204,6 @@ class System:
                         pass
                     inst.fmu.fmi2FreeInstance(inst.fmu.component)
                     inst.fmu.component = None
-        if output is not None:
-            write_csv(result, plan["units"], output)
-        return result
 
 
 MEMORY_SHARE = 0.5  # a run may hold at most this share of the machine's memory in its result
@@ -207,7 +220,8 @@ def _check_memory(rows: int, fields: int, stop_time: float) -> None:
     if need > MEMORY_SHARE * have:
         raise SimulationError(f"stop_time={stop_time!r}: {rows} rows × {fields} signals need "
                               f"{need / 2**30:.3g} GiB, more than {MEMORY_SHARE:.0%} of this machine's "
-                              f"{have / 2**30:.3g} GiB; record fewer signals (record=…) or run shorter pieces")
+                              f"{have / 2**30:.3g} GiB; record fewer signals (record=…), stream them to a "
+                              "file (output=…, keep=False) or run shorter pieces")
 
 
 def record_plan(instances: list[Component], feeds: dict, record) -> dict:

@@ -167,60 +167,79 @@ def connect(instances, plan, rows: int, master: str) -> list[Stepper]:
     return steppers
 
 
-def _python_loop(steppers, times, hs, master, bar, every) -> None:
-    """The loop in Python (native_loop's C loop does the same): the initial exchange, then Gauss–Seidel
-    or Jacobi steps."""
-    for s in steppers:  # initial exchange: outputs at t = 0, in data-flow order
-        s.fetch(0, 0.0)
-    for s in steppers:
-        s.exchange(0, 0.0)
-    n_steps = len(hs)
-    for k in range(n_steps):
-        t, h, r = times[k], hs[k], k + 1
-        if master == "gauss-seidel":
-            for s in steppers:
-                s.exchange(r, t)
-                s.step(t, h)
-                s.fetch(r, t)
-        else:
-            for s in steppers:
-                s.exchange(r, t)
-            for s in steppers:
-                s.step(t, h)
-            for s in steppers:
-                s.fetch(r, t)
-        if r % every == 0 or r == n_steps:
-            bar.update(r - bar.n)
+class PythonLoop:
+    """The loop in Python (native_loop.Loop does the same in C): the same calls of the steppers; a
+    failure raises at once."""
+
+    def __init__(self, steppers):
+        self.steppers = steppers
+
+    def initial(self) -> None:
+        """Initial exchange: outputs at t = 0, in data-flow order, then every input of row 0."""
+        for s in self.steppers:
+            s.fetch(0, 0.0)
+        for s in self.steppers:
+            s.exchange(0, 0.0)
+
+    def run(self, times, hs, k0: int, k1: int, jacobi: bool) -> None:
+        """Steps k0 … k1 − 1: Gauss–Seidel (each component exchanges, steps, fetches) or Jacobi."""
+        steppers = self.steppers
+        for k in range(k0, k1):
+            t, h, r = times[k], hs[k], k + 1
+            if jacobi:
+                for s in steppers:
+                    s.exchange(r, t)
+                for s in steppers:
+                    s.step(t, h)
+                for s in steppers:
+                    s.fetch(r, t)
+            else:
+                for s in steppers:
+                    s.exchange(r, t)
+                    s.step(t, h)
+                    s.fetch(r, t)
 
 
-def run(instances, plan, n_steps, dt, master, show_progress, time_grid, native: bool = True) -> np.ndarray:
-    """Step ``instances`` (initialised) ``n_steps`` times; the recorded connectors of ``plan``. The loop
-    runs in C (native_loop) when it can be compiled, unless ``native`` is False; both give the same bits."""
+def run(instances, plan, n_steps, dt, master, show_progress, time_grid, native: bool = True, sink=None):
+    """Step ``instances`` (initialised) ``n_steps`` times in chunks of 1 % of the steps; the recorded
+    connectors of ``plan`` as a structured array, or, with ``sink``, each chunk's rows passed to
+    ``sink`` as they are done (the history is then a ring of one chunk: memory independent of the
+    run's length) and None returned. The loop runs in C (native_loop) when it can be compiled, unless
+    ``native`` is False; both give the same bits."""
     times, hs = communication_points(n_steps, dt, time_grid)
-    steppers = connect(instances, plan, n_steps + 1, master)
-    lib = native_loop.library() if native else None
-    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
     every = max(n_steps // 100, 1)
-    if lib is None:
-        _python_loop(steppers, times, hs, master, bar, every)
-    else:
-        loop = native_loop.Loop(lib, steppers)
-        t_k, h_k = np.array(times, dtype=np.float64), np.array(hs, dtype=np.float64)
-        failed = loop.initial()
+    steppers = connect(instances, plan, n_steps + 1 if sink is None else every + 1, master)
+    lib = native_loop.library() if native else None
+    loop = PythonLoop(steppers) if lib is None else native_loop.Loop(lib, steppers)
+    t_k, h_k = np.array(times, dtype=np.float64), np.array(hs, dtype=np.float64)
+    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
+    try:
+        _raise(loop.initial())
+        if sink is not None:
+            sink(rows(steppers, plan, t_k, 0, 1))
         for k0 in range(0, n_steps, every):
-            if failed:
-                break
             k1 = min(k0 + every, n_steps)
-            failed = loop.run(t_k, h_k, k0, k1, master == "jacobi")
+            _raise(loop.run(t_k, h_k, k0, k1, master == "jacobi"))
+            if sink is not None:
+                sink(rows(steppers, plan, t_k, k0 + 1, k1 + 1))
             bar.update(k1 - bar.n)
-        if failed:
-            function, s, t = failed
-            raise status_error(s.inst, function, t)
-    bar.close()
-    out = np.empty(n_steps + 1, dtype=[(f, float) for f in plan["fields"]])
-    out["time"] = times
+    finally:
+        bar.close()
+    return None if sink is not None else rows(steppers, plan, t_k, 0, n_steps + 1)
+
+
+def _raise(failed) -> None:
+    if failed:
+        function, s, t = failed
+        raise status_error(s.inst, function, t)
+
+
+def rows(steppers, plan, times, a: int, b: int) -> np.ndarray:
+    """Rows a … b − 1 of the recorded connectors of ``plan`` (and ``time``) as a structured array."""
+    out = np.empty(b - a, dtype=[(f, float) for f in plan["fields"]])
+    out["time"] = times[a:b]
     by_name = {s.inst.name: s for s in steppers}
     for (comp, conn), f in zip(plan["chosen"], plan["fields"][1:]):
-        b, i = by_name[comp].where(conn)
-        out[f] = b.values[:, i]
+        buf, i = by_name[comp].where(conn)
+        out[f] = buf.values[np.arange(a, b) % buf.rows, i]
     return out

@@ -234,3 +234,24 @@ def test_the_c_loop_equals_the_python_loop(ssp_dir, monkeypatch, name):
     assert a.dtype == b.dtype and all(np.array_equal(a[f], b[f]) for f in a.dtype.names)
     assert results[True, "error"] == results[False, "error"]
     assert re.search(r"platform: fmi2DoStep failed at t=\S+ s: .*pos_cmd\[3\]", results[True, "error"])
+
+
+def test_a_streamed_run_equals_the_kept_one_and_holds_a_chunk(ssp_dir, tmp_path):
+    """keep=False streams the rows into the CSV as they are computed: the same bytes as writing the kept
+    result, with the history a ring of 1 % of the run (traced memory far below the kept run's)."""
+    import tracemalloc
+
+    with master.System(ssp_dir / "pitch_sin.ssp") as s:
+        s.simulate(0.1, progress=False)  # warm: every FMU loaded and run once
+        peaks = {}
+        for keep in (True, False):
+            tracemalloc.start()
+            r = s.simulate(30.0, output=tmp_path / f"{keep}.csv", keep=keep, progress=False)
+            peaks[keep] = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            assert (r is None) == (not keep)
+    assert (tmp_path / "True.csv").read_bytes() == (tmp_path / "False.csv").read_bytes()
+    print(f"\npeak traced memory: kept {peaks[True] / 2**20:.1f} MiB, streamed {peaks[False] / 2**20:.1f} MiB")
+    assert peaks[False] < 0.2 * peaks[True]
+    with pytest.raises(master.SimulationError, match="keep=False streams the run into output"):
+        master.simulate(ssp_dir / "pitch_sin.ssp", stop_time=0.1, keep=False, progress=False)
