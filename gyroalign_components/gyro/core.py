@@ -118,7 +118,8 @@ class Gyro(Core):
         # Effective error terms: with ``ideal`` every error is zero and the filter is off. The per-axis
         # constants of the step are plain float lists (one sample: cheaper than 3-element arrays).
         # (1 + ε)∘((I + M) ω) = SM·ω with SM = diag(1 + ε)(I + M)
-        self.SM = np.eye(3) if ideal else (1.0 + p["scale_factor_error"])[:, None] * (np.eye(3) + p["misalignment"])
+        SM = np.eye(3) if ideal else (1.0 + p["scale_factor_error"])[:, None] * (np.eye(3) + p["misalignment"])
+        self.SM = [tuple(row) for row in SM.tolist()]  # rows, plain floats
         self.bias0 = zero if ideal else p["bias"]
         self.sigma_rep = zero if ideal else p["bias_repeatability"]
         self.k_T = (zero if ideal else p["temp_coeff"]).tolist()
@@ -158,7 +159,8 @@ class Gyro(Core):
     def _sensed(self, t: float, u: list, n: list) -> list[float]:
         """ω_c: the rate the sensing element outputs over [t, t + dt] with rate noise n."""
         e = earth_rate_body(self.w_earth, u[3], u[4], u[5])
-        w_m = (self.SM @ np.array([u[0] + e[0], u[1] + e[1], u[2] + e[2]])).tolist()  # numpy's (BLAS) product
+        w0, w1, w2 = u[0] + e[0], u[1] + e[1], u[2] + e[2]
+        w_m = [a * w0 + b * w1 + c * w2 for a, b, c in self.SM]  # SM·ω
         dT = self.temperature(t) - self.p["temp_ref"]
         return [min(max(w + b + k * dT + ni, -r), r)
                 for w, b, k, ni, r in zip(w_m, self.bias_run, self.k_T, n, self.rate_range)]
