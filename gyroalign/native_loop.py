@@ -16,7 +16,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
-from ctypes import POINTER, c_int, c_long, c_size_t, c_void_p
+from ctypes import POINTER, c_int, c_longlong, c_size_t, c_void_p
 from pathlib import Path
 
 from . import bridge, paths
@@ -26,13 +26,13 @@ FAILED = {1: "fmi2Set", 2: "fmi2DoStep", 3: "fmi2Get"}  # cosim_loop.c's codes o
 
 
 class Copy(ctypes.Structure):
-    _fields_ = [("dst", c_void_p), ("dst_stride", c_long), ("dst_rows", c_long), ("src", c_void_p),
-                ("src_stride", c_long), ("src_rows", c_long), ("bytes", c_size_t), ("lag", c_long)]
+    _fields_ = [("dst", c_void_p), ("dst_stride", c_longlong), ("dst_rows", c_longlong), ("src", c_void_p),
+                ("src_stride", c_longlong), ("src_rows", c_longlong), ("bytes", c_size_t), ("lag", c_longlong)]
 
 
 class Call(ctypes.Structure):
-    _fields_ = [("f", c_void_p), ("vr", c_void_p), ("n", c_size_t), ("base", c_void_p), ("stride", c_long),
-                ("rows", c_long), ("held", c_void_p)]
+    _fields_ = [("f", c_void_p), ("vr", c_void_p), ("n", c_size_t), ("base", c_void_p), ("stride", c_longlong),
+                ("rows", c_longlong), ("held", c_void_p)]
 
 
 class Unit(ctypes.Structure):
@@ -61,8 +61,8 @@ def library():
     else:
         return None
     lib.ga_initial.argtypes = [POINTER(Unit), c_int, POINTER(c_int)]
-    lib.ga_run.argtypes = [POINTER(Unit), c_int, c_void_p, c_void_p, c_long, c_long, c_int, POINTER(c_int),
-                           POINTER(c_long)]
+    lib.ga_run.argtypes = [POINTER(Unit), c_int, c_void_p, c_void_p, c_longlong, c_longlong, c_int, POINTER(c_int),
+                           POINTER(c_longlong)]
     return lib
 
 
@@ -113,7 +113,7 @@ class Loop:
 
     def run(self, times, hs, k0: int, k1: int, jacobi: bool):
         """Steps k0 … k1 − 1 (``times``, ``hs``: float64 arrays of t_k and h_k); None, or what failed."""
-        unit, step = c_int(), c_long()
+        unit, step = c_int(), c_longlong()
         what = self.lib.ga_run(self.units, len(self.units), times.ctypes.data, hs.ctypes.data, k0, k1, int(jacobi),
                                ctypes.byref(unit), ctypes.byref(step))
         return (FAILED[what], self.steppers[unit.value], float(times[step.value])) if what else None

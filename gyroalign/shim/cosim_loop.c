@@ -19,11 +19,11 @@ typedef int (*DoStep)(void *c, double t, double h, int no_set_prior);       /* f
 
 typedef struct { /* one memmove of a connection: dst row r from src row r - lag (row 0 from row 0) */
     char *dst;
-    long dst_stride, dst_rows;
+    long long dst_stride, dst_rows;
     const char *src;
-    long src_stride, src_rows;
+    long long src_stride, src_rows;
     size_t bytes;
-    long lag;
+    long long lag;
 } Copy;
 
 typedef struct { /* one fmi2SetXXX or fmi2GetXXX of a whole buffer: row r at base + r % rows * stride */
@@ -31,7 +31,7 @@ typedef struct { /* one fmi2SetXXX or fmi2GetXXX of a whole buffer: row r at bas
     const unsigned *vr;
     size_t n;
     char *base;
-    long stride, rows;
+    long long stride, rows;
     char *held; /* sets of Integer/Boolean: the bytes last set (stride bytes); NULL for Real and gets */
 } Call;
 
@@ -45,7 +45,7 @@ typedef struct {
 
 enum { FAILED_SET = 1, FAILED_STEP = 2, FAILED_GET = 3 }; /* what failed (fmi2Status > fmi2Warning) */
 
-static int exchange(const Unit *u, long r)
+static int exchange(const Unit *u, long long r)
 {
     for (int i = 0; i < u->n_copies; i++) {
         const Copy *p = &u->copies[i];
@@ -66,7 +66,7 @@ static int exchange(const Unit *u, long r)
     return 0;
 }
 
-static int fetch(const Unit *u, long r)
+static int fetch(const Unit *u, long long r)
 {
     for (int i = 0; i < u->n_gets; i++) {
         const Call *p = &u->gets[i];
@@ -97,10 +97,11 @@ __attribute__((visibility("default"))) int ga_initial(const Unit *units, int n, 
 
 /* steps k = k0 … k1 − 1 from times[k] by h[k] into rows k + 1; 0, or what failed, in which unit, at which step */
 __attribute__((visibility("default"))) int ga_run(const Unit *units, int n, const double *times, const double *h,
-                                                 long k0, long k1, int jacobi, int *failed_unit, long *failed_step)
+                                                 long long k0, long long k1, int jacobi, int *failed_unit,
+                                                 long long *failed_step)
 {
-    for (long k = k0; k < k1; k++) {
-        long r = k + 1;
+    for (long long k = k0; k < k1; k++) {
+        long long r = k + 1;
         *failed_step = k;
         if (jacobi) {
             for (int i = 0; i < n; i++)
