@@ -10,7 +10,11 @@ a triple sets them to (gyro, platform, motion).
 worker processes (one per core by default) or the scheduler at ``scheduler`` (its workers must see
 the same files). Each worker keeps one loaded ``master.System`` per scenario for all its runs (the
 FMUs are unpacked and loaded once). A run that fails — a bad parameter value, an FMU error, a
-crashed worker — becomes a row with status ``error`` and its message; the others go on.
+crashed worker — becomes a row with status ``error`` and its message; the others go on. At most one
+run per worker thread is in flight, so a worker that dies (killed, out of memory, a crash in an FMU's
+native code) takes only the run it was executing with it: the scheduler retries that run on another
+worker (once on our LocalCluster; ``distributed.scheduler.allowed-failures`` on a cluster of one's own)
+and then records it as a worker crash (``KilledWorker: …``); a rerun into the same folder retries it.
 
 The table: one row per run — ``experiment``, the swept parameters, the seeds, ``status``,
 ``error``, ``<estimate>.<rms|max|drift>.<axis>`` of every attitude estimate against the truth
@@ -241,22 +245,68 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+RETRIES = 1  # times the scheduler of our LocalCluster reruns a run whose worker died under it
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int | None = None):
+    """The LocalCluster ``run`` starts: ``workers`` single-threaded worker processes (default: one per
+    core) under nannies that restart a worker that dies; a run whose worker died under it is retried
+    RETRIES times, then it fails with KilledWorker."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    # dashboard_address ":0": the scheduler's HTTP server on a free port (8787 may be another cluster's)
+    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}), \
+            LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                         dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
+        yield cluster
+
+
 @contextlib.contextmanager
 def client(workers: int | None = None, scheduler: str | None = None):
-    """A dask.distributed Client: of the scheduler at ``scheduler``, or of a LocalCluster of ``workers``
-    single-threaded worker processes (default: one per core; a crashed run is retried once)."""
-    import dask
-    from dask.distributed import Client, LocalCluster
+    """A dask.distributed Client: of the scheduler at ``scheduler``, or of ``local_cluster(workers)``."""
+    from dask.distributed import Client
 
     if scheduler:
         with Client(scheduler) as c:
             yield c
         return
-    # dashboard_address ":0": the scheduler's HTTP server on a free port (8787 may be another cluster's)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
-            LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                         dashboard_address=":0", silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
+    with local_cluster(workers) as cluster, Client(cluster) as c:
         yield c
+
+
+def failure(run: Run, e: BaseException) -> dict:
+    """The row of a run whose future failed (its worker died under it, or the cluster went away): a
+    worker crash (dask's KilledWorker) says so in words, anything else as ``Type: message``."""
+    from dask.distributed import KilledWorker
+
+    if isinstance(e, KilledWorker):
+        worker, n = getattr(e.last_worker, "address", e.last_worker), e.allowed_failures + 1
+        message = (f"KilledWorker: worker crash: the worker process died while running this run, on "
+                   f"{n} attempt{'s' * (n > 1)}, the last on {worker} (killed by a signal, out of "
+                   "memory, or a crash in an FMU's native code: see that worker's log); rerun the batch into "
+                   "the same folder to retry it")
+    else:
+        message = f"{type(e).__name__}: {e}"
+    return {**run.row(), "status": "error", "error": message}
+
+
+def task_key(run: Run) -> str:
+    """The Dask key of ``run``'s task (on the dashboard, in the scheduler's and workers' logs)."""
+    return f"gyroalign-run-{run.key}"
+
+
+def _slots(c) -> int:
+    """Runs to keep in flight: one per worker thread the cluster has now (at least one)."""
+    return max(1, sum(c.nthreads().values()))
+
+
+def _clear_partial_signals(signal_dir: str, runs: list[Run]) -> None:
+    """Remove the temporary signal files ``runs`` left when their worker died while writing one."""
+    for r in runs:
+        for tmp in Path(signal_dir).glob(f".{r.key}.parquet.*"):
+            tmp.unlink(missing_ok=True)
 
 
 def read_journal(out: Path) -> dict:
@@ -299,20 +349,46 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
         signal_dir = str(out / SIGNALS) if signals else None
         if signal_dir:
             os.makedirs(signal_dir, exist_ok=True)
+            _clear_partial_signals(signal_dir, todo)
         from dask.distributed import as_completed
 
         with client(workers, scheduler) as c, (_journal(out) if out else contextlib.nullcontext()) as journal:
-            futures = {c.submit(execute, r, signals, signal_dir, key=f"gyroalign-run-{r.key}"): r for r in todo}
-            for fut in progress.bar(as_completed(futures), total=len(todo), desc="runs", enabled=show_progress):
+            # one run per worker thread in flight, the next submitted as one finishes: dask counts a dying
+            # worker against every run it holds, so queued runs would share the blame of a crash
+            waiting, futures, done_futures, lost = iter(todo), {}, as_completed(), []
+
+            def top_up():
+                if lost:
+                    return
                 try:
-                    row = fut.result()
-                except Exception as e:  # the worker died under it (KilledWorker) or the cluster went away
-                    row = {**futures[fut].row(), "status": "error", "error": f"{type(e).__name__}: {e}"}
-                fut.release()
+                    free = _slots(c) - len(futures)
+                except Exception as e:  # the scheduler went away: the runs not yet submitted fail with it
+                    lost.append(e)
+                    return
+                for r in itertools.islice(waiting, max(0, free)):
+                    fut = c.submit(execute, r, signals, signal_dir, key=task_key(r))
+                    futures[fut] = r
+                    done_futures.add(fut)
+
+            def record(row):
                 rows[row["key"]] = row
                 if journal:
                     journal.write(json.dumps(row, default=_json) + "\n")
                     journal.flush()
+
+            top_up()
+            for fut in progress.bar(done_futures, total=len(todo), desc="runs", enabled=show_progress):
+                r = futures.pop(fut)
+                try:
+                    row = fut.result()
+                except Exception as e:  # the worker died under it (KilledWorker) or the cluster went away
+                    row = failure(r, e)
+                fut.release()
+                top_up()
+                record(row)
+            if lost:
+                for r in waiting:
+                    record(failure(r, lost[0]))
     table = pd.DataFrame([rows[r.key] for r in runs], columns=_columns(runs))
     table[[*SEEDS, "pid"]] = table[[*SEEDS, "pid"]].astype("Int64")  # missing (own seeds, crashed worker): empty
     if out is not None:

@@ -1,11 +1,16 @@
-"""Batch co-simulation on Dask: equal to serial runs bit for bit, failed runs recorded, resume,
-``--set`` equal to an .ssv, name suggestions (short runs: the motion starts at 5 s)."""
+"""Batch co-simulation on Dask: equal to serial runs bit for bit, failed runs recorded, a worker
+killed mid-run, resume, ``--set`` equal to an .ssv, name suggestions (short runs: the motion starts
+at 5 s)."""
 import json
+import os
 import re
+import signal
+import threading
 
 import numpy as np
 import pandas as pd
 import pytest
+from dask.distributed import Client, WorkerPlugin
 
 from gyroalign import batch, build, cli, master
 
@@ -66,6 +71,70 @@ def test_a_rerun_after_an_interruption_computes_only_the_missing_runs(pitch, sch
     assert again[SCORES].equals(full[SCORES])
     assert again.loc[again["key"].isin(kept), "wall_s"].equals(full.loc[full["key"].isin(kept), "wall_s"])
     assert batch.run(runs, tmp_path, scheduler="tcp://no-scheduler:1")["key"].equals(full["key"])  # all done
+
+
+class KillWhileRunning(WorkerPlugin):
+    """On every worker (the scheduler hands it to the restarted ones too): SIGKILL the worker process
+    ``delay`` s after it starts executing the task ``key``, as the kernel's OOM killer would."""
+
+    name = "kill-while-running"
+
+    def __init__(self, key: str, delay: float):
+        self.key, self.delay = key, delay
+
+    def transition(self, key, start, finish, **kwargs):
+        if key == self.key and finish == "executing":
+            threading.Timer(self.delay, os.kill, (os.getpid(), signal.SIGKILL)).start()
+
+
+def test_a_worker_killed_mid_run_fails_that_run_only_and_a_rerun_completes_it(pitch, tmp_path):
+    """The victim, a 60 s run (≈2.5 s of work), has its worker killed 0.5 s into it on every attempt
+    (the first and the one retry): it is recorded as a worker crash; the short runs in flight around
+    it finish equal to serial runs (or, should one have been queued on a dying worker, fail with the
+    same message); a rerun into the folder, on a cluster without the killer, computes only the failed."""
+    short = batch.plan(pitch, zipped={"gyro.arw[1]": [0.001, 0.002, 0.003, 0.004]}, seeds=[5], stop_time=T)
+    victim = batch.plan(pitch, zipped={"gyro.arw[1]": [0.009]}, seeds=[5], stop_time=60.0)[0]
+    runs = [*short[:2], victim, *short[2:]]
+    signals = ["fuzzy_ekf.att_est[2]"]
+    with batch.local_cluster(2) as cluster, Client(cluster) as c:
+        c.register_plugin(KillWhileRunning(batch.task_key(victim), delay=0.5))
+        table = batch.run(runs, tmp_path, signals=signals, scheduler=cluster.scheduler_address)
+
+    crash = (r"KilledWorker: worker crash: the worker process died while running this run, on 2 attempts, "
+             r"the last on tcp://\S+ \(killed by a signal, out of memory, or a crash in an FMU's native code")
+    assert list(table["key"]) == [r.key for r in runs]
+    assert table.loc[2, "status"] == "error" and re.match(crash, table.loc[2, "error"])
+    assert pd.isna(table.loc[2, "pid"]) and table.loc[2, SCORES].isna().all()
+    failed = table[table["status"] == "error"]
+    assert failed["error"].str.match(crash).all() and set(table["status"]) <= {"ok", "error"}
+    serial = {r.key: master.simulate(pitch, stop_time=r.stop_time, parameters=dict(r.values), progress=False)
+              for r in runs}
+
+    def check_done(table):
+        for _, row in table[table["status"] == "ok"].iterrows():
+            assert [row[c] for c in SCORES] == list(batch.score_row(serial[row["key"]]).values())
+            saved = pd.read_parquet(tmp_path / "signals" / f"{row['key']}.parquet")
+            assert all(np.array_equal(saved[n].to_numpy(), serial[row["key"]][n]) for n in ["time", *signals])
+        # no half-written outputs: a signal file per finished run only, no temporary left; the tables whole
+        assert sorted(p.name for p in (tmp_path / "signals").iterdir()) == sorted(
+            f"{k}.parquet" for k in table.loc[table["status"] == "ok", "key"])
+        assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+        assert pd.read_parquet(tmp_path / "runs.parquet")[["key", "status", "error", *SCORES]].equals(
+            table[["key", "status", "error", *SCORES]])
+
+    check_done(table)
+    journal = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert sorted(row["key"] for row in journal) == sorted(r.key for r in runs)  # each run recorded once
+    # a worker killed while writing a signal file leaves its temporary beside it: the rerun removes it
+    (tmp_path / "signals" / f".{victim.key}.parquet.x1y2z3").write_bytes(b"PAR1 cut short")
+
+    again = batch.run(runs, tmp_path, signals=signals, workers=2)
+    recomputed = [json.loads(line)["key"] for line in (tmp_path / "runs.jsonl").read_text().splitlines()[len(runs):]]
+    assert sorted(recomputed) == sorted(failed["key"])
+    assert list(again["status"]) == ["ok"] * len(runs)
+    check_done(again)
+    ok = table["status"] == "ok"
+    assert again.loc[ok, "wall_s"].equals(table.loc[ok, "wall_s"])  # the finished runs were not rerun
 
 
 def _ssv(path, name, value):
