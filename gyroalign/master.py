@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from fmpy import calloc, extract, free
+from fmpy import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -45,12 +45,10 @@ from .ssp_system import (
 from .stepping import TIME_GRIDS
 
 MASTERS = ("gauss-seidel", "jacobi")
-def _load(inst: Component, workdir: Path) -> None:
-    """Unpack ``inst``'s FMU into ``workdir`` and load its library (``inst.fmu``, not yet instantiated)."""
+def _load(inst: Component) -> None:
+    """Load the library of ``inst``'s unpacked FMU (``inst.fmu``, not yet instantiated)."""
     md = inst.md
-    unzip = workdir / "fmus" / inst.name
-    extract(str(inst.fmu_path), str(unzip))
-    inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip),
+    inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(inst.fmu_dir),
                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
 
 
@@ -128,7 +126,7 @@ class System:
             instances, conns = read_system(self.ssp, work)
             self.feeds = check_wiring(instances, conns)
             for inst in instances:
-                _load(inst, work)
+                _load(inst)
                 self.instances.append(inst)
         except BaseException:
             self.close()

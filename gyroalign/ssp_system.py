@@ -12,11 +12,13 @@ close ones (``suggest``).
 from __future__ import annotations
 
 import difflib
+import io
 import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fmpy
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.ssd import read_ssd, read_ssv
@@ -47,7 +49,8 @@ class Connector:
 @dataclass
 class Component:
     name: str
-    fmu_path: Path
+    source: str  # the FMU's path in the .ssp
+    fmu_dir: Path  # where it is unpacked
     md: object
     ports: dict  # connector name -> Connector
     bindings: list  # (name, type, value string)
@@ -75,7 +78,8 @@ def resolve_scenario(scenario: str | os.PathLike) -> Path:
 
 
 def read_system(ssp: Path, workdir: Path) -> tuple[list[Component], list[tuple]]:
-    """Components (in SSD order) and connections (src, src_conn, dst, dst_conn)."""
+    """Components (in SSD order) and connections (src, src_conn, dst, dst_conn); each component's FMU
+    read from the .ssp and unpacked into workdir/fmus/<component> (``unpack``)."""
     try:
         ssd = read_ssd(str(ssp))
     except zipfile.BadZipFile as e:
@@ -84,15 +88,17 @@ def read_system(ssp: Path, workdir: Path) -> tuple[list[Component], list[tuple]]
         raise SimulationError(f"{ssp}: {e}") from None
     except Exception as e:  # fmpy raises a bare Exception for XSD violations
         raise SimulationError(f"{ssp}: invalid system structure: {e}") from None
-    with zipfile.ZipFile(ssp) as z:
-        z.extractall(workdir)
     instances = []
+    with zipfile.ZipFile(ssp) as z:
+        ssd_xml = z.read("SystemStructure.ssd")
+        fmus = {comp.name: _member(z, comp.source) for comp in ssd.system.elements}
     for comp in ssd.system.elements:
-        src = workdir / comp.source
-        if not src.is_file():
+        data = fmus[comp.name]
+        if data is None:
             raise SimulationError(f"{ssp}: component {comp.name!r}: FMU {comp.source!r} missing")
         try:
-            md = read_model_description(str(src))
+            md = read_model_description(io.BytesIO(data))
+            fmu_dir = unpack(data, workdir / "fmus" / comp.name)
         except Exception as e:  # fmpy's ValidationError, or a broken archive
             raise SimulationError(f"component {comp.name!r} ({comp.source}): {e}") from None
         mv = {v.name: v for v in md.modelVariables}
@@ -105,22 +111,37 @@ def read_system(ssp: Path, workdir: Path) -> tuple[list[Component], list[tuple]]
         bindings = [(p.name, p.type, p.value) for b in comp.parameterBindings
                     for ps in b.parameterValues for p in ps.parameters]
         set_names = {ps.name for b in comp.parameterBindings for ps in b.parameterValues}
-        instances.append(Component(comp.name, src, md, ports, bindings, set_names))
+        instances.append(Component(comp.name, comp.source, fmu_dir, md, ports, bindings, set_names))
     conns = [(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections]
-    _check_connector_types(workdir, {i.fmu_path: i.md for i in instances})
+    _check_connector_types(ssd_xml, {i.source: i.md for i in instances})
     return instances, conns
 
 
-def _check_connector_types(workdir: Path, mds: dict) -> None:
+def _member(z: zipfile.ZipFile, name: str) -> bytes | None:
+    try:
+        return z.read(name)
+    except KeyError:
+        return None
+
+
+def unpack(fmu: bytes, folder: Path) -> Path:
+    """The FMU (its bytes) unpacked into ``folder``: everything but the binaries of other platforms."""
+    mine = (f"binaries/{fmpy.platform}/", f"binaries/{fmpy.platform_tuple}/")
+    with zipfile.ZipFile(io.BytesIO(fmu)) as z:
+        z.extractall(folder, [n for n in z.namelist() if not n.startswith("binaries/") or n.startswith(mine)])
+    return folder
+
+
+def _check_connector_types(ssd_xml: bytes, mds: dict) -> None:
     """fmpy's reader drops connector types and units: check them from the XML
-    (``mds``: FMU path -> its model description, as read by ``read_system``)."""
+    (``mds``: FMU source in the .ssp -> its model description, as read by ``read_system``)."""
     import xml.etree.ElementTree as ET
 
     ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
-    root = ET.parse(workdir / "SystemStructure.ssd").getroot()
+    root = ET.fromstring(ssd_xml)
     for comp in root.iterfind("ssd:System/ssd:Elements/ssd:Component", ns):
-        md = mds[workdir / comp.get("source")]
+        md = mds[comp.get("source")]
         mv = {v.name: v for v in md.modelVariables}
         for c in comp.iterfind("ssd:Connectors/ssd:Connector", ns):
             v = mv[c.get("name")]
@@ -192,7 +213,7 @@ def parameter_values(instances, ssv, parameters) -> dict:
         for var, typ, _value in values:
             if var not in mv or mv[var].causality not in ("parameter", "input"):
                 settable = [f"{comp}.{n}" for n, v in mv.items() if v.causality in ("parameter", "input")]
-                raise SimulationError(f"parameter {comp}.{var}: no such parameter in {by_name[comp].fmu_path.name}"
+                raise SimulationError(f"parameter {comp}.{var}: no such parameter in {Path(by_name[comp].source).name}"
                                       + suggest(f"{comp}.{var}", settable))
             if typ is not None and typ != mv[var].type:
                 raise SimulationError(f"parameter {comp}.{var}: given as {typ}, FMU variable is {mv[var].type}")
