@@ -7,12 +7,14 @@
   workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
   CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
   the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows;
-- with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the default
-  cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker; ``--budget``
-  stops it after so many minutes (at the end of a 50-run chunk) and projects the wall time of all N.
+- instead, with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the
+  default cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker (its own
+  section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
+  and projects the wall time of all N.
 
 The load average is printed before and after each part (a shared machine). ``--write FILE`` puts the
-output into FILE's "## Batch simulations" section (other sections untouched).
+output into FILE's "## Batch simulations" section, a Monte Carlo's into "## Monte Carlo …" (other
+sections untouched).
 
     python benchmarks/bench_batch.py [--stop-time 60] [--runs 3] [--repeat 3] [--monte-carlo 1000 [--budget MIN]]
                                      [--write results/benchmarks.md]
@@ -34,6 +36,7 @@ from pathlib import Path
 from gyroalign import batch, build, master
 
 SECTION = "## Batch simulations (benchmarks/bench_batch.py)"
+MC_SECTION = "## Monte Carlo (benchmarks/bench_batch.py --monte-carlo N)"
 
 
 def load() -> str:
@@ -167,7 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, default=60.0, help="s per run (default 60)")
     ap.add_argument("--runs", type=int, default=3, help="runs per worker in each throughput batch")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions (overhead: 2 × this)")
-    ap.add_argument("--monte-carlo", type=int, metavar="N", help="also an N-run Monte Carlo (e.g. 1000)")
+    ap.add_argument("--monte-carlo", type=int, metavar="N", help="instead: an N-run Monte Carlo (e.g. 1000)")
     ap.add_argument("--budget", type=float, metavar="MIN", help="stop the Monte Carlo after this many minutes")
     ap.add_argument("--write", type=Path, metavar="FILE", help="also write the output into FILE's section")
     args = ap.parse_args(argv)
@@ -175,14 +178,15 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(Tee(sys.stdout, buf)):
         ssp = build.build_system(Path(tmp)) / "pitch_sin.ssp"
         print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, {load()}")
-        overhead(ssp, args.stop_time, 2 * args.repeat)
-        print(f"  {load()}")
-        throughput(ssp, args.stop_time, args.runs, args.repeat)
         if args.monte_carlo:
             monte_carlo(ssp, args.stop_time, args.monte_carlo, args.budget and 60 * args.budget)
+        else:
+            overhead(ssp, args.stop_time, 2 * args.repeat)
+            print(f"  {load()}")
+            throughput(ssp, args.stop_time, args.runs, args.repeat)
         print(f"end: {load()}")
     if args.write:
-        write_section(args.write, buf.getvalue())
+        write_section(args.write, buf.getvalue(), MC_SECTION if args.monte_carlo else SECTION)
     return 0
 
 
