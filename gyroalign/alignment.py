@@ -116,7 +116,7 @@ def true_K(gyro_params: dict | None = None) -> np.ndarray:
     """The Gyro core's K = diag(1 + ε)(I + M) for its parameters (defaults if None)."""
     from gyroalign_components.gyro.core import Gyro
 
-    return Gyro(**(gyro_params or {})).SM
+    return np.array(Gyro(**(gyro_params or {})).SM)
 
 
 def as_compensated(w: np.ndarray, bandwidth: float = BANDWIDTH) -> np.ndarray:
