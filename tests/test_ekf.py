@@ -120,11 +120,36 @@ def test_jacobian_matches_complex_step():
         np.testing.assert_allclose(ekf.predict_state(x, u, T, COS_MIN)[0], x + T * euler_rates(x, u), atol=1e-15)
 
 
+def test_plain_float_math_equals_numpy():
+    """ekf.py's nested-list covariance predict and Joseph update equal the same equations written in numpy
+    (F P Fᵀ + Q; S = P⁻ + R, K = P⁻ S⁻¹, (I − K) P⁻ (I − K)ᵀ + K R Kᵀ) to 1e-12 relative, on random SPD
+    P, linearised F and noises."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        L = rng.normal(0, 1e-3, (3, 3))
+        P = L @ L.T + np.diag(rng.uniform(1e-9, 1e-6, 3))
+        x, u = rng.uniform([-3, -1.4, -3], [3, 1.4, 3]), rng.normal(0, 1, 3)
+        F = np.array(ekf.process_jacobian(x, u, T, COS_MIN))
+        q, r, y = rng.uniform(1e-9, 1e-6, 3), rng.uniform(1e-8, 1e-4, 3), rng.normal(0, 1e-3, 3)
+        Pp = F @ P @ F.T + np.diag(q)
+        K = Pp @ np.linalg.inv(Pp + np.diag(r))
+        A = np.eye(3) - K
+        P_new = A @ Pp @ A.T + K @ np.diag(r) @ K.T
+        Pp_f = ekf.covariance_predict(P.tolist(), F.tolist(), q.tolist())
+        x_f, P_f, K_f = ekf.update(x.tolist(), Pp_f, y.tolist(), r.tolist())
+        scale = np.abs(P_new).max()
+        np.testing.assert_allclose(Pp_f, Pp, rtol=0, atol=1e-12 * np.abs(Pp).max())
+        np.testing.assert_allclose(K_f, K, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(x_f, x + K @ y, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(P_f, P_new, rtol=0, atol=1e-12 * scale)
+        assert np.array_equal(np.array(P_f), np.array(P_f).T)
+
+
 def steady_gain(q, r, F=None, n=4000):
-    P = np.zeros((3, 3))
+    P = [[0.0] * 3 for _ in range(3)]
     for _ in range(n):
         _, P, K = ekf.update([0.0] * 3, ekf.covariance_predict(P, F, q), [0.0] * 3, r)
-    return K
+    return np.array(K)
 
 
 def test_default_q_r_give_the_documented_steady_gains():
@@ -193,8 +218,9 @@ def test_covariance_stays_symmetric_psd():
     f = FuzzyEKF(mode="full", weighting="ratio", e_scale=[0.003] * 3, P0=[1e-2, 1e-8, 0.0])
     for k, (r, z) in enumerate(zip(rates, meas)):
         f.step(k * T, T, np.r_[r, z, 1.0])
-        assert np.array_equal(f.P, f.P.T)
-        assert np.linalg.eigvalsh(f.P).min() >= -1e-20
+        P = np.array(f.P)
+        assert np.array_equal(P, P.T)
+        assert np.linalg.eigvalsh(P).min() >= -1e-20
 
 
 def test_meas_delay_delays_att_meas():

@@ -122,7 +122,7 @@ class FuzzyEKF(Core):
     def reset(self) -> None:
         p = self.p
         self.x = [float(v) for v in p["x0"]]
-        self.P = np.diag(p["P0"])
+        self.P = [[float(p["P0"][i]) if i == j else 0.0 for j in range(3)] for i in range(3)]  # nested lists (ekf.py)
         self.e_prev = [0.0, 0.0, 0.0]
         self.started = False
         self.z_buffer = deque(maxlen=p["meas_delay"] + 1)
@@ -135,7 +135,7 @@ class FuzzyEKF(Core):
 
     def _outputs(self, innov, alpha, beta, singular: bool) -> np.ndarray:
         if self.kf is None:
-            P, bias = self.P.diagonal().tolist(), [0.0] * 3
+            P, bias = [self.P[0][0], self.P[1][1], self.P[2][2]], [0.0] * 3
         else:
             P, bias = self.kf.P.diagonal()[:3].tolist(), self.kf.x[3:6].tolist()
         return np.array(self.x + alpha + beta + innov + P + bias + [float(singular)])
