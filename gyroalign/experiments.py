@@ -29,7 +29,6 @@ _REST = {"scenario": "static"}
 _PITCH = {"scenario": "pitch_sin"}
 _NO_STATIC = {"static_mode": "off"}
 _RAW = {"static_mode": "off", "lowpass": False}
-_STATIC = {"static_mode": "online"}
 # The thesis's choices: the gyro mounted as §3.1 aligns it (align_matrix = (I + M̂)⁻¹ of `gyroalign
 # align`), static compensation offline from many rest runs (§3.2.1, §4.2; `gyroalign calibrate`), every
 # dynamic window used from the rise (dyn_skip = 0), FK of the commanded joints (§4.4: FK "equals the
@@ -45,12 +44,14 @@ _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
 DEG = 3.141592653589793 / 180.0
 PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
-# The best chain (issue 12): static compensation, the bias-augmented filter with the gyro's ARW, bias
-# instability and RRW; the FK error and the scale-factor uncertainty per axis frozen from `python -m
-# gyroalign.study --tune` on its tuning seed pair (results/estimators.md)
-BEST_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0]}
-ADAPTIVE_KF = {"filter": "adaptive_bias_kf", "scale_error": [0.03, 0.0, 0.0],
-               "fk_error": [0.04 * DEG, 0.02 * DEG, 0.005 * DEG], "adapt_time": [30.0, 10.0, 2.0]}
+# The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
+# (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
+# RRW; the FK's lead, its error in motion and at rest and the scale-factor uncertainty per axis frozen
+# from `python -m gyroalign.study --tune` on its tuning seed pair (results/estimators.md)
+BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
+BEST_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
+           "fk_error_rest": [0.002 * DEG, 0.005 * DEG, 0.002 * DEG], "scale_error": [0.0] * 3}
+ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {
     e.name: e
@@ -77,11 +78,11 @@ EXPERIMENTS = {
         *(Experiment(name, (), f"Alignment (§3.1): {scenario[:-4]} sine, raw gyro rates, no correction",
                      alignment.STOP_TIME, alignment.run_params(scenario)) for name, scenario in alignment.RUNS),
         Experiment("best_pitch_sin", (), "Pitch sine, the best chain: static compensation and the bias KF", 60.0,
-                   {"motion_profile": _PITCH, "compensator": _STATIC, "fuzzy_ekf": BEST_KF}),
+                   {"motion_profile": _PITCH, "compensator": BEST_COMPENSATOR, "fuzzy_ekf": BEST_KF}),
         Experiment("best_multisine", (), "Multisine motion, the best chain: static compensation and the bias KF",
-                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": _STATIC, "fuzzy_ekf": BEST_KF}),
+                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": BEST_COMPENSATOR, "fuzzy_ekf": BEST_KF}),
         Experiment("best_profile", (), "Recorded-style cueing profile, the best chain: static compensation and the "
-                   "bias KF", 60.0, {"motion_profile": {"scenario": "csv", "csv_path": PROFILE}, "compensator": _STATIC,
+                   "bias KF", 60.0, {"motion_profile": {"scenario": "csv", "csv_path": PROFILE}, "compensator": BEST_COMPENSATOR,
                                      "fuzzy_ekf": BEST_KF}),
     )
 }

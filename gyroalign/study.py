@@ -63,7 +63,6 @@ SCENARIOS = {
 }
 PRIMARY = {"roll_sin": 1, "yaw_sin": 3}  # dynamic compensation's primary axis (2 = pitch otherwise)
 
-STATIC = {"static_mode": "online"}
 THESIS = {"filter": "fuzzy_ekf", "mode": "thesis", "weighting": "thesis"}
 # co-simulated run -> (static compensation only?, FuzzyEKF parameters)
 COSIM = {"bias_kf": (True, experiments.BEST_KF), "fuzzy_ekf": (False, THESIS)}
@@ -92,7 +91,7 @@ def parameters(scenario: str, seeds, run: str) -> dict:
         motion["seed"] = seeds[0]
     static, ekf = COSIM[run]
     if static:
-        comp = STATIC
+        comp = experiments.BEST_COMPENSATOR
     else:  # the thesis's chain: dynamic compensation over one motion period on the motion's axis
         period = motion.get("period", 3.0)
         comp = {**experiments.get("pitch_sin").params["compensator"], "window": round(period / DT),
@@ -205,10 +204,11 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1) -> dict:
 ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
                 "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
-# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK error and the scale-factor
-# uncertainty (neither on a data sheet) are tuned
-KF_GRIDS = {"fk_error": [x * DEG for x in (0.04, 0.07, 0.1, 0.15, 0.25)], "scale_error": [0.0, 0.03, 0.1]}
-ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.005, 0.01, 0.02, 0.04)], "adapt_time": [2.0, 10.0, 30.0]}
+# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
+# at rest and the scale-factor uncertainty (none on a data sheet) are tuned
+KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.05, 0.07, 0.1, 0.15)],
+            "fk_error_rest": [x * DEG for x in (0.002, 0.005, 0.01, 0.02)], "scale_error": [0.0, 0.03]}
+ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
     "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.04, 0.07, 0.1, 0.15, 0.25)],
@@ -263,9 +263,9 @@ def tune(workers: int = 2) -> dict:
                                                                              for i in range(n)]), fk))
 
         out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
-            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS)}}
+            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2)}}
         print(f"bias_kf: {out['bias_kf']!r}", flush=True)
-        fixed = {"filter": "adaptive_bias_kf", "scale_error": out["bias_kf"]["scale_error"]}
+        fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
             kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS)}
         print(f"adaptive_bias_kf: {out['adaptive_bias_kf']!r}", flush=True)

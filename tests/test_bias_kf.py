@@ -41,7 +41,9 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
 
 @pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_corr_time": 0.5,
                                  "scale_error": [0.02] * 3},
-                                {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]}])
+                                {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
+                                {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
+                                 "fk_error_rest": [0.002 * DEG] * 3}])
 def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
     """1 h at 0.1 s (36 000 steps), noisy rates and FK, biases drifting: P symmetric to 1e-12 relative,
     every eigenvalue > 0, at every 100th step."""
@@ -60,6 +62,52 @@ def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
     assert np.all(np.abs(f.kf.x[3:6] - drift[-1]) < 0.01)  # and it still tracks the biases
 
 
+def test_fk_lead_is_removed_exactly_on_a_noise_free_run():
+    """An FK that leads the truth by τ (z = a + τ·ȧ, ȧ the filter's own Euler step) and a constant bias:
+    with fk_lead = τ the attitude is recovered to 1e-8 rad and the bias to 1e-6 rad/s; without, the
+    attitude is off by about τ·|ȧ|."""
+    T, n, tau = 0.01, 12000, np.array([0.003, 0.002, 0.0025])
+    b = np.array([0.01, -0.02, 0.005])
+    w, att = motion(n, T)
+    z = att + tau * np.diff(np.r_[np.zeros((1, 3)), att], axis=0) / T
+    errs = {}
+    for lead in (tau, np.zeros(3)):
+        f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, bias_sigma0=[0.05] * 3, fk_lead=lead)
+        err = []
+        for k in range(n):
+            y = f.step(k * T, T, np.r_[w[k] + b, z[k], 1.0])
+            err.append(y[EST] - att[k])
+        errs[lead[0]] = np.max(np.abs(err[-2000:]), axis=0)
+        if lead[0]:
+            assert np.max(np.abs(y[BIAS] - b)) < 1e-6
+    assert np.all(errs[tau[0]] < 1e-8)
+    assert np.all(errs[0.0] > 0.3 * tau * np.max(np.abs(w), axis=0))
+
+
+def test_R_is_the_rest_value_at_rest_and_the_motion_value_in_motion():
+    """R = σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²): at rest (gyro noise of the filter's own ARW only) R stays
+    within 10 % of fk_error_rest²; in a motion of ≥ 5 m_0 within 5 % of fk_error²."""
+    T, n = 0.01, 6000
+    rng = np.random.default_rng(4)
+    arw = 0.05 * DEG
+    rest, moving = 0.005 * DEG, 0.1 * DEG
+    kw = dict(filter="bias_kf", arw=[arw] * 3, fk_error=[moving] * 3, fk_error_rest=[rest] * 3,
+              motion_threshold=1.0 * DEG, motion_time=1.0)
+    f = FuzzyEKF(**kw)
+    for k in range(n):
+        f.step(k * T, T, np.r_[rng.normal(0.0, arw / math.sqrt(T), 3), 0.0, 0.0, 0.0, 1.0])
+    assert np.all(np.abs(np.diag(f.kf.R) / rest**2 - 1.0) < 0.1)
+    f = FuzzyEKF(**kw)
+    w, att = motion(n, T)  # up to 15 °/s
+    checked = 0
+    for k in range(n):
+        f.step(k * T, T, np.r_[w[k] + rng.normal(0.0, arw / math.sqrt(T), 3), att[k], 1.0])
+        if k > 500 and np.linalg.norm(w[k - 500:k], axis=1).min() > 5.0 * DEG:
+            checked += 1
+            assert np.all(np.abs(np.diag(f.kf.R) / moving**2 - 1.0) < 0.05)
+    assert checked > 1000
+
+
 def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
     f = FuzzyEKF(filter="bias_kf", x0=[0.01, 0.02, 0.03])
     y = f.step(0.0, 0.01, np.r_[0.1, 0.1, 0.1, 0.5, 0.5, 0.5, 0.0])
@@ -68,7 +116,9 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 
 
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
-                                 {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3}])
+                                 {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3},
+                                 {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
+                                 {"motion_time": 0.0}])
 def test_bias_filter_parameters_out_of_range_are_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         FuzzyEKF(**bad)

@@ -1,23 +1,29 @@
 """Bias-augmented attitude Kalman filter (ours, beyond the thesis): Euler angles, gyro biases and an
-optional shaping state for the forward kinematics' coloured error.
+optional shaping state for the forward kinematics' coloured error, with a model of the FK's
+motion-correlated error (its lead on the truth and its growth with the motion).
 
-State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error
-(three first-order Gauss-Markov states, only when τ_c > 0); input u = statically compensated rate;
-measurement z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
-    a⁻ = a + T·E(a)(u − b),  b⁻ = b,  c⁻ = ρ·c                      x⁻ = f(x, u)
-    F  = [[I + T·∂(E(a)(u − b))/∂a, −T·E(a), 0], [0, I, 0], [0, 0, ρI]]
-    Q  = diag(N²·T + (s∘(u − b)·T)², (K² + 2B²/τ_B)·T, σ_c²(1 − ρ²))   N ARW, B bias instability,
-                                                                       K RRW (the gyro's parameters),
-                                                                       s scale-factor uncertainty
+State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error (three
+first-order Gauss-Markov states, only when τ_c > 0); input u = statically compensated rate; measurement
+z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
+    ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = ρ·c                 x⁻ = f(x, u)
+    F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, ρI]]
+    Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, σ_c²(1 − ρ²))     N ARW, B bias instability, K RRW (the
+                                                                      gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
-    H  = [I 0 I],  y = wrap(z − H x⁻),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
+    h  = a⁻ + τ_l∘ȧ + c,  ȧ = E(a)ω                                  the FK leads the truth by τ_l (the
+                                                                      transmissions' damping force)
+    H  = ∂h/∂x = [I 0 I] + diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
+    y  = wrap(z − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
-R = diag(σ_fk²), the FK's white error. Adaptive (covariance matching, Mehra 1972 / Mohamed and
-Schwarz 1999), per axis i, λ = T/τ_a:
-    C_i ← C_i + λ(y_i² − C_i),   R_ii = max(C_i − (H P⁻ Hᵀ)_ii, σ_fk,i²)
-so R grows while the innovations are larger than the filter expects (the FK's motion-correlated
-error), never below the prior. A bias B is modelled as a random walk of the same strength as the
-Gauss-Markov process of variance B², correlation time τ_B, over one correlation time.
+R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²)): the FK's white error, σ_r at rest (there FK is off by
+its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
+transmissions' and the plate's ringing the encoders do not see); m² = |ω|² low-passed over τ_m less
+its ARW part ΣN²/T (the motion the gyro sees, noise removed), m_0 the threshold. Adaptive (covariance
+matching, Mehra 1972 / Mohamed and Schwarz 1999), per axis i, λ = T/τ_a:
+    C_i ← C_i + λ(y_i² − C_i),   R_ii = max(C_i − (H P⁻ Hᵀ)_ii, R_ii of the line above)
+so R grows while the innovations are larger than the filter expects, never below the prior. A bias B
+is modelled as a random walk of the same strength as the Gauss-Markov process of variance B², correlation
+time τ_B, over one correlation time.
 """
 from __future__ import annotations
 
@@ -29,12 +35,13 @@ from .ekf import inv3_sym, process_jacobian, rate_matrix
 
 
 class BiasKF:
-    """x, P of the attitude + bias (+ shaping) filter; ``step`` is one predict/update cycle."""
+    """x, P of the attitude + bias (+ shaping) filter; ``predict`` and ``update`` are one cycle."""
 
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
-                 adapt_time, dt: float, cos_min: float):
+                 adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest, motion_threshold: float,
+                 motion_time: float):
         """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
-        (None: R fixed)."""
+        (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m."""
         self.n_c = 3 if corr_time > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
@@ -42,11 +49,20 @@ class BiasKF:
         self.P = np.diag(np.r_[P0, bias_P0, colour_var if self.n_c else []]).astype(float)
         self.rho = math.exp(-dt / corr_time) if self.n_c else 0.0
         self.Q = np.diag(np.r_[q_att, q_bias, np.asarray(colour_var) * (1.0 - self.rho**2) if self.n_c else []])
-        self.H = np.zeros((3, n))
-        self.H[:, :3] = np.eye(3)
+        self.H0 = np.zeros((3, n))
+        self.H0[:, :3] = np.eye(3)
         if self.n_c:
-            self.H[:, 6:] = np.eye(3)
+            self.H0[:, 6:] = np.eye(3)
+        self.F = np.eye(n)
+        if self.n_c:
+            self.F[6:, 6:] *= self.rho
+        self.lead_T = np.asarray(fk_lead, dtype=float) / dt
         self.R0 = np.asarray(fk_var, dtype=float)
+        self.R_rest = np.asarray(fk_var_rest, dtype=float)
+        self.m0_2 = motion_threshold**2
+        self.mu = dt / motion_time  # the motion's low pass, per step
+        self.ms = 0.0  # low-passed |ω|²
+        self.noise_ms = float(np.sum(q_att)) / dt**2  # its part from the ARW: Σ N²/T
         self.R = np.diag(self.R0)
         self.lam = None if adapt_time is None else dt / np.asarray(adapt_time, dtype=float)
         self.C = self.R0.copy()
@@ -55,28 +71,32 @@ class BiasKF:
 
     def predict(self, u, T: float) -> bool:
         """x⁻ = f(x, u), P⁻ = F P Fᵀ + Q; returns whether E(a) was limited (|θ| near 90°)."""
-        x = self.x
+        x, F = self.x, self.F
         w = np.asarray(u) - x[3:6]
         E, singular = rate_matrix(x[0], x[1], self.cos_min)
-        F = np.eye(len(x))
         F[:3, :3] = process_jacobian(x[:3], w, T, self.cos_min)
         F[:3, 3:6] = -T * E
-        x[:3] += T * (E @ w)
-        if self.n_c:
-            F[6:, 6:] *= self.rho
-            x[6:] *= self.rho
+        self.a_dot_T = T * (E @ w)  # T·ȧ = a⁻ − a, and T·∂ȧ/∂x:
+        self.da_dot_T = F[:3] - np.eye(3, len(x))
+        x[:3] += self.a_dot_T
+        self.ms += self.mu * (w @ w - self.ms)
+        x[6:] *= self.rho
         self.P = F @ self.P @ F.T + self.Q
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
         return singular
 
     def update(self, z, wrap) -> np.ndarray:
-        """Kalman update with the FK attitude z; returns the innovation y = wrap(z − H x⁻)."""
-        x, P, H = self.x, self.P, self.H
-        y = np.array([wrap(v) for v in z - H @ x])
+        """Kalman update with the FK attitude z; returns the innovation y = wrap(z − h(x⁻))."""
+        x, P = self.x, self.P
+        H = self.H0 + self.lead_T[:, None] * self.da_dot_T
+        y = np.array([wrap(v) for v in z - self.H0 @ x - self.lead_T * self.a_dot_T])
         HPH = H @ P @ H.T
+        m2 = max(self.ms - self.noise_ms, 0.0)
+        R = self.R_rest + (self.R0 - self.R_rest) * (m2 / (m2 + self.m0_2))
         if self.lam is not None:
             self.C += self.lam * (y * y - self.C)
-            self.R = np.diag(np.maximum(self.C - HPH.diagonal(), self.R0))
+            R = np.maximum(self.C - HPH.diagonal(), R)
+        self.R = np.diag(R)
         S = HPH + self.R
         K = P @ H.T @ inv3_sym(S)
         self.x = x + K @ y

@@ -89,6 +89,16 @@ class FuzzyEKF(Core):
              "state)", unit="s", start=0.0, min=0.0),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
+        Port("fk_lead", "parameter", "bias filters: time by which the FK attitude leads the true one "
+             "(measurement a + fk_lead·da/dt)", unit="s", start=(0.0,) * 3, min=-0.1, max=0.1, **A3),
+        Port("fk_error_rest", "parameter", "bias filters: white FK attitude error at rest (1 sigma); R moves from "
+             "fk_error_rest^2 at rest to fk_error^2 in motion as m^2/(m^2 + motion_threshold^2)", unit="rad",
+             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
+        Port("motion_threshold", "parameter", "bias filters: body rate m at which R is halfway between rest and "
+             "motion; m^2 = |rate|^2 low-passed over motion_time less its ARW part", unit="rad/s", start=DEG,
+             display_unit="deg/s", min=1e-6, max=10.0),
+        Port("motion_time", "parameter", "bias filters: time constant of the motion's low pass", unit="s",
+             start=1.0, min=1e-3, max=1e3),
         Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s",
              start=(10.0,) * 3, min=1e-3, **A3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
@@ -146,7 +156,8 @@ class FuzzyEKF(Core):
         q_bias = (p["rrw"] ** 2 + 2.0 * p["bias_instability"] ** 2 / p["bias_corr_time"]) * dt
         return BiasKF(p["x0"], p["P0"], p["bias_sigma0"] ** 2, p["arw"] ** 2 * dt, q_bias, p["fk_error"] ** 2,
                       p["fk_colour"] ** 2, p["fk_corr_time"], p["scale_error"],
-                      p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min)
+                      p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
+                      p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"])
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
