@@ -4,6 +4,7 @@ results/estimators.png.
 
     python -m gyroalign.study                 # the study: 20 evaluation seed pairs per scenario
     python -m gyroalign.study --tune          # re-derive the frozen tunings on the tuning seed pairs
+    python -m gyroalign.study --ablation      # the steps from last round's best chain, tuning seed pairs
 
 Procedure:
 - Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
@@ -75,7 +76,7 @@ LABELS = {
     "oracle": "oracle: bias KF tuned per scenario on truth",
     "fuzzy_ekf": "fuzzy EKF, the thesis's (dyn. comp. 1+2)", "ekf_fixed": "EKF fixed Q/R (dyn. comp. 1+2)",
     "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)", "fk": "forward kinematics only",
-    "gyro_static": "gyro only, static compensation", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
+    "gyro_static": "gyro only, static compensation + alignment", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
     "complementary": "peer: complementary filter", "mahony": "peer: ahrs Mahony (vectors from FK)",
     "madgwick": "peer: ahrs Madgwick (vectors from FK)", "filterpy_kf": "peer: filterpy attitude+bias KF",
 }
@@ -170,7 +171,8 @@ def raw_bias(args) -> tuple:
 
 # -- tuning and the oracle (chain) ---------------------------------------------------------------------
 def chain_base(scenario: str, seeds) -> np.ndarray:
-    """The static-compensation chain record of one scenario and seed pair (the bias filters re-step on it)."""
+    """The best chain's record (static compensation and alignment) of one scenario and seed pair (the bias
+    filters re-step on it)."""
     return chain.run_chain(parameters(scenario, seeds, "bias_kf"), STOP)
 
 
@@ -241,6 +243,40 @@ def oracle(scenario: str) -> dict:
     found = coordinate_search(lambda v: sum(rerun_rms(b, {"filter": "bias_kf", **v}) for b in bases),
                               start, ORACLE_GRIDS)
     return {"filter": "bias_kf", **found}
+
+
+# the steps from last round's best chain to this one (``--ablation``, TUNE_SEEDS only)
+PREVIOUS_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0]}
+ABLATION = (
+    ("last round: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
+     PREVIOUS_KF),
+    ("+ the gyro alignment K̂⁻¹ (same filter)", True, PREVIOUS_KF),
+    ("+ fk_error of BEST_KF, R constant (no lead)", True,
+     {**experiments.BEST_KF, "fk_lead": [0.0] * 3, "fk_error_rest": experiments.BEST_KF["fk_error"]}),
+    ("+ fk_lead of BEST_KF, R constant", True, {**experiments.BEST_KF, "fk_error_rest": experiments.BEST_KF["fk_error"]}),
+    ("+ fk_error_rest: BEST_KF", True, experiments.BEST_KF),
+    ("BEST_KF's lead without the alignment", False, experiments.BEST_KF),
+)
+
+
+def _ablation_task(args) -> np.ndarray:
+    scenario, seeds, aligned, ekf = args
+    p = parameters(scenario, seeds, "bias_kf")
+    if not aligned:
+        p["compensator"] = {"static_mode": "online"}
+    return rerun_rms(chain.run_chain(p, STOP), ekf)
+
+
+def ablation(workers: int = 2) -> str:
+    """A markdown table: RMS norm (°) per scenario of each ABLATION step on the tuning pair(s)."""
+    rows = ["| step | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+    with ProcessPoolExecutor(workers) as pool:
+        for label, aligned, ekf in ABLATION:
+            rms = list(pool.map(_ablation_task, [(s, sd, aligned, ekf) for s in SCENARIOS for sd in TUNE_SEEDS]))
+            norms = [np.mean([np.linalg.norm(r) for r in rms[i * len(TUNE_SEEDS):(i + 1) * len(TUNE_SEEDS)]])
+                     for i in range(len(SCENARIOS))]
+            rows.append(f"| {label} | " + " | ".join(f"{v:.4f}" for v in norms) + " |")
+    return "\n".join(rows)
 
 
 def tune(workers: int = 2) -> dict:
@@ -446,9 +482,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L = ["# Attitude estimators over nine motions (issue 12)", "",
          f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
          f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
-         "through the five FMUs of the SSP system (Gauss-Seidel): the static-compensation chain with the "
-         "estimator FMU as `bias_kf`, and the thesis's chain (dynamic compensation 1+2 over one motion period on "
-         "the motion's axis) with its fuzzy EKF. The other settings of the estimator (adaptive_bias_kf, the oracle, "
+         "through the five FMUs of the SSP system (Gauss-Seidel): the best chain (static compensation online "
+         "and the gyro alignment K̂⁻¹ of `gyroalign align`) with the estimator FMU as `bias_kf`, and the thesis's "
+         "chain (dynamic compensation 1+2 over one motion period on the motion's axis) with its fuzzy EKF. The other settings of the estimator (adaptive_bias_kf, the oracle, "
          "the fixed and ratio weightings) re-step its core, which equals the FMU bit for bit (`gyroalign validate`), "
          "on the co-simulated signals of the same run; FK, the gyro-only stages and the peers (benchmark code, "
          "gyroalign/peers.py, never in an FMU) are computed on those signals too. Scored as gyroalign/scoring.py "
@@ -456,7 +492,8 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          "the 95 % t interval; norm = ‖mean RMS‖.", "",
          f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) from `python -m gyroalign.study --tune` "
          f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (cost per axis: Σ over the "
-         f"scenarios of RMS/RMS_FK). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw) is "
+         f"scenarios of RMS/RMS_FK). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw; no FK "
+         "lead, no rest/motion R) is "
          f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
@@ -469,21 +506,25 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
-          "- the oracle: it is tuned per scenario against that scenario's truth; one frozen tuning for nine "
-          "motions cannot be at every per-scenario optimum (the short-period pitch sine wants the lowest "
-          "pitch gain). Where bias_kf is below it, its scale-factor term (not in the fixed-Q/R oracle) pays.",
-          "- the best peer: filterpy's attitude+bias KF is the same model with fixed Q and R, tuned by the "
-          "same procedure on the same pair, so the two tie; bias_kf's only addition the tuning kept, the "
-          "scale-factor term on x, is worth a few per cent on roll. The complementary filter on the same "
-          "signals is as good or a few per cent better on yaw, heave and the profile. A 10 % margin over an "
-          "equally informed filter needs information it does not use (a model of the transmission modes); "
-          "a first-order shaping state and a rate lead were measured and do not give it.",
-          "- FK at rest: at rest the FK's error is the static geometry offset and the encoder quantisation, "
-          "which no H = I filter can remove, and every bit of gyro weight adds angle random walk; the frozen "
-          "tuning keeps the gain low for motion.",
-          "- biases: on statically compensated rates the residual bias is small and the bias state also "
-          "absorbs the scale-factor and misalignment errors of the moving axes (a motion-proportional error); "
-          "on uncompensated rates, where the bias dominates, it is recovered to the numbers of the last row."]
+          "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one "
+          "frozen tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK "
+          "model pays (the lead on the sines' moving axis, R from rest to motion at rest) and above it where the "
+          "scenario's optimum is far from the nine-motion compromise (the yaw sine wants a far lower yaw gain, the "
+          "2.2 s pitch sine the lowest pitch gain).",
+          "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
+          "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
+          "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
+          "profile's rumble, the multisine's broadband transmission deflection) leaves it level with the "
+          "equally informed filterpy KF and complementary filter; a first- and a second-order (resonant) "
+          "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md).",
+          "- FK at rest: bias_kf follows FK there (R = fk_error_rest², a few thousandths of a degree), so the "
+          "ratio is 1.00–1.01: the rest of the gyro weight is what the per-axis tuning kept for the other "
+          "scenarios.",
+          "- biases: the median |estimate − true| at 30 s is about the gyro's bias instability B: the bias wanders "
+          "by about B over its 20 s correlation time, while the filter, referenced to an FK that is off by "
+          "0.07–0.1° in motion, averages over tens of seconds; 10 % of a 150 °/h bias (15 °/h) is below that. "
+          "On uncompensated rates, where the bias is the whole turn-on bias (degrees per second), it is "
+          "recovered to the numbers of the last row."]
     L += ["", "![RMS norm per scenario](estimators.png)", "", "## Per axis: RMS and max (°), mean ± 95 % interval", ""]
     for s in sc:
         L += [f"### {s}", "", "| estimator | RMS roll | RMS pitch | RMS yaw | max roll | max pitch | max yaw | "
@@ -547,6 +588,8 @@ def figure(raw: dict, best: str = "bias_kf") -> bytes:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the frozen tunings from the tuning seed pairs")
+    ap.add_argument("--ablation", action="store_true", help="print the steps from last round's best chain to "
+                    "this one on the tuning seed pairs")
     ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
@@ -556,6 +599,9 @@ def main(argv=None) -> int:
                     "sharing the cache)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
+    if args.ablation:
+        print(ablation(args.workers))
+        return 0
     if args.tune:
         tuned = tune(args.workers)
         WORK.mkdir(parents=True, exist_ok=True)
