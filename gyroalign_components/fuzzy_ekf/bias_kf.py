@@ -51,6 +51,7 @@ class BiasKF:
         self.Q = np.diag(np.r_[q_att, q_bias, np.asarray(colour_var) * (1.0 - self.rho**2) if self.n_c else []])
         self.H0 = np.zeros((3, n))
         self.H0[:, :3] = np.eye(3)
+        self.H0a = self.H0.copy()  # [I 0 0]
         if self.n_c:
             self.H0[:, 6:] = np.eye(3)
         self.F = np.eye(n)
@@ -77,7 +78,7 @@ class BiasKF:
         F[:3, :3] = process_jacobian(x[:3], w, T, self.cos_min)
         F[:3, 3:6] = -T * E
         self.a_dot_T = T * (E @ w)  # T·ȧ = a⁻ − a, and T·∂ȧ/∂x:
-        self.da_dot_T = F[:3] - np.eye(3, len(x))
+        self.da_dot_T = F[:3] - self.H0a
         x[:3] += self.a_dot_T
         self.ms += self.mu * (w @ w - self.ms)
         x[6:] *= self.rho
