@@ -39,8 +39,20 @@ SECTION = "## Batch simulations (benchmarks/bench_batch.py)"
 MC_SECTION = "## Monte Carlo (benchmarks/bench_batch.py --monte-carlo N)"
 
 
+_STAT = [None]  # the last /proc/stat CPU counters read by load()
+
+
 def load() -> str:
-    return "load average " + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+    """The load average, and the share of CPU time the hypervisor stole since the last call (/proc/stat)."""
+    text = "load average " + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+    try:
+        now = [int(x) for x in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return text
+    last, _STAT[0] = _STAT[0], now
+    if last is not None and len(now) > 7 and sum(now) > sum(last):
+        text += f", steal {100 * (now[7] - last[7]) / (sum(now) - sum(last)):.0f} % since the last line"
+    return text
 
 
 def spread(xs, fmt="{:.3g}") -> str:
