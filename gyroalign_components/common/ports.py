@@ -179,3 +179,6 @@ ANGLE_LIMIT = 1000.0
 # within one turn either way (estimators and FK may carry them unwrapped).
 EULER_MIN = (-2.0 * math.pi, -math.pi / 2, -2.0 * math.pi)
 EULER_MAX = (2.0 * math.pi, math.pi / 2, 2.0 * math.pi)
+# Valid range of a plate position (its origin in the base frame): above the base, within a few metres.
+PLATE_POSITION_MIN = (-5.0, -5.0, 1e-3)
+PLATE_POSITION_MAX = (5.0, 5.0, 10.0)

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from ..common.core import Core, ParameterError
-from ..common.ports import EULER, Port
+from ..common.ports import EULER, PLATE_POSITION_MAX, PLATE_POSITION_MIN, Port
 from . import scenarios as sc
 
 SCENARIOS = ("static", "pitch_sin", "roll_sin", "yaw_sin", "heave_sin", "multisine", "csv")
@@ -51,7 +51,7 @@ class MotionProfile(Core):
              type="String"),
         Port("work_position", "parameter", "work point position (= platform home; above the base)", "m",
              (0.0, 0.0, 0.50), shape=(3,), display_unit="mm", labels=("x", "y", "z"),
-             min=(-5.0, -5.0, 1e-3), max=(5.0, 5.0, 10.0)),
+             min=PLATE_POSITION_MIN, max=PLATE_POSITION_MAX),
         Port("work_attitude", "parameter", "work point attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg", labels=EULER, min=(-math.pi / 4, -math.pi / 4, -math.pi),
              max=(math.pi / 4, math.pi / 4, math.pi)),

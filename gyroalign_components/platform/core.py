@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from ..common.core import Core, InputError, ParameterError
-from ..common.ports import EULER, Port
+from ..common.ports import EULER, PLATE_POSITION_MAX, PLATE_POSITION_MIN, Port
 from . import kinematics as kin
 from .geometry import perturbed, three_rail
 from .servo import ServoBank, second_order
@@ -87,7 +87,7 @@ class Platform(Core):
              min=0, max=2**31 - 1),
         Port("pos_cmd", "input", "commanded plate position (the plate above the base: z > 0)", "m",
              (0.0, 0.0, 0.50), shape=(3,), display_unit="mm", labels=("x", "y", "z"),
-             min=(-5.0, -5.0, 1e-3), max=(5.0, 5.0, 10.0)),
+             min=PLATE_POSITION_MIN, max=PLATE_POSITION_MAX),
         Port("att_cmd", "input", "commanded plate attitude", "rad", (0.0, 0.0, 0.0), shape=(3,),
              display_unit="deg", labels=EULER, min=(-math.pi / 2, -math.pi / 2, -math.pi),
              max=(math.pi / 2, math.pi / 2, math.pi)),
@@ -162,11 +162,10 @@ class Platform(Core):
         self.truth.linearise(X, self.q)
         self.truth.start(X, self.q)
         self.fk.start(self.home, self.q)
-        self.X_mech, self.Xdot_mech = X, [0.0] * 6
+        self.Xdot_mech = [0.0] * 6
         self.omega_mech = [0.0] * 3
         self.delta = [0.0] * 3
         self.eta, self.eta_dot = [0.0] * 3, [0.0] * 3
-        self.X_fk = list(self.home)
         self.R_prev = self._true_rotation()
         self.y = self._outputs(*self._measure(self.q), saturated=False, dt=0.0)
 
@@ -191,7 +190,6 @@ class Platform(Core):
         if not ok:
             raise InputError("pos_cmd, att_cmd", np.array(u), "drives the real mechanism out of its assembly")
         self.truth.linearise(X, self.q_load)  # analytic Φ_X at the solution: eq. 2.8 and the next step's solve
-        self.X_mech = X
         self.Xdot_mech = kin.rate(self.truth.J_inv, self.q_load, qdot_load)
         omega = kin.body_rates(X[3], X[4], self.Xdot_mech[3:])
         alpha = [(w - w0) / dt for w, w0 in zip(omega, self.omega_mech)]
@@ -210,10 +208,13 @@ class Platform(Core):
         track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
         q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
-        X, it, ok = self.fk.track(q_fk)
-        if ok:
-            self.X_fk = X
+        _, it, ok = self.fk.track(q_fk)
         return q_meas, it, ok
+
+    @property
+    def X_mech(self) -> list[float]:
+        """The real mechanism's pose: the last solution of its tracked solve."""
+        return self.truth.X
 
     def _true_rotation(self) -> tuple[float, ...]:
         """R_true = R(mechanism attitude)·R(δ): the plate deflected by the structural modes, δ = V·η."""
@@ -229,7 +230,7 @@ class Platform(Core):
         R = self._true_rotation()
         rate = rotation_rate(self.R_prev, R, dt)
         self.R_prev = R
-        return np.array(self.X_mech[:3] + kin.euler_angles(R) + rate + self.X_fk + q_meas
+        return np.array(self.X_mech[:3] + kin.euler_angles(R) + rate + self.fk.X + q_meas
                         + [float(it), float(ok), float(saturated)])
 
 
