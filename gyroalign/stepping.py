@@ -68,15 +68,15 @@ def status_error(inst: Component, what: str, t: float) -> SimulationError:
     return SimulationError(f"{inst.name}: {what} failed at t={t:.6g} s: {' '.join(inst.log)}")
 
 
-def communication_points(n_steps: int, dt: float, time_grid: str) -> tuple[list, list]:
-    """Times t_k and step sizes h_k, k = 0 … n. ``uniform``: t_k = k·dt, h_k = dt
+def communication_points(n_steps: int, dt: float, time_grid: str) -> tuple[np.ndarray, np.ndarray]:
+    """Times t_k and step sizes h_k (float64 arrays), k = 0 … n. ``uniform``: t_k = k·dt, h_k = dt
     (the monolithic chain's). ``ns``: OSP libcosim's integer-nanosecond clock,
     t_k = k·Δ/10⁹ with Δ = dt in ns, h_k = t_(k+1) − t_k (may differ from dt in the last bit)."""
     if time_grid == "uniform":
-        return (np.arange(n_steps + 1) * dt).tolist(), [dt] * n_steps
+        return np.arange(n_steps + 1) * dt, np.full(n_steps, dt)
     if time_grid == "ns":
-        t = [(k * round(dt * 1e9)) / 1e9 for k in range(n_steps + 1)]
-        return t, [b - a for a, b in zip(t[:-1], t[1:])]
+        t = np.array([(k * round(dt * 1e9)) / 1e9 for k in range(n_steps + 1)])
+        return t, t[1:] - t[:-1]
     raise SimulationError(f"time_grid={time_grid!r}: expected one of {', '.join(TIME_GRIDS)}")
 
 
@@ -206,12 +206,11 @@ def run(instances, plan, n_steps, dt, master, show_progress, time_grid, native: 
     ``sink`` as they are done (the history is then a ring of one chunk: memory independent of the
     run's length) and None returned. The loop runs in C (native_loop) when it can be compiled, unless
     ``native`` is False; both give the same bits."""
-    times, hs = communication_points(n_steps, dt, time_grid)
+    t_k, h_k = communication_points(n_steps, dt, time_grid)
     every = max(n_steps // 100, 1)
     steppers = connect(instances, plan, n_steps + 1 if sink is None else every + 1, master)
     lib = native_loop.library() if native else None
     loop = PythonLoop(steppers) if lib is None else native_loop.Loop(lib, steppers)
-    t_k, h_k = np.array(times, dtype=np.float64), np.array(hs, dtype=np.float64)
     bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
     try:
         _raise(loop.initial())
