@@ -1,8 +1,9 @@
 """Batch co-simulation on Dask (gyroalign.batch), every figure measured in this one run.
 
-- per-run overhead against one 60 s pitch_sin run, in this process: a cold run (master.simulate:
-  read the .ssp, unpack and load five FMUs, instantiate, initialise) and a warm one (a loaded
-  master.System: instantiate and initialise only — what a batch worker pays per run), stop time 0;
+- per-run overhead against one 60 s pitch_sin run, in this process: a cold run (a new master.System:
+  read the .ssp, unpack and load five FMUs, instantiate, initialise), a master.simulate call after the
+  first (on the System the first left idle) and a warm one (a loaded master.System: instantiate and
+  initialise only — what a batch worker pays per run), stop time 0;
 - throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
   workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
   CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
@@ -69,23 +70,31 @@ def peak_rss_mib() -> float:
 
 
 def overhead(ssp: Path, stop_time: float, repeat: int) -> None:
-    cold, warm, full = [], [], []
+    cold, pooled, warm, full = [], [], [], []
     with master.System(ssp) as s:
+        master.simulate(ssp, stop_time=0.0, progress=False)  # the call that leaves its System idle
         for _ in range(repeat):
             t = time.perf_counter()
-            master.simulate(ssp, stop_time=0.0, progress=False)
+            with master.System(ssp) as new:
+                new.simulate(0.0, progress=False)
             cold.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            master.simulate(ssp, stop_time=0.0, progress=False)
+            pooled.append(time.perf_counter() - t)
             t = time.perf_counter()
             s.simulate(0.0, progress=False)
             warm.append(time.perf_counter() - t)
             t = time.perf_counter()
             s.simulate(stop_time, progress=False)
             full.append(time.perf_counter() - t)
-    ratio = [c / f for c, f in zip(cold, full)], [w / f for w, f in zip(warm, full)]
+
+    def share(xs):
+        return spread([100 * x / f for x, f in zip(xs, full)])
     print(f"per-run overhead against one {stop_time:g} s run (in this process, alternating):")
-    print(f"  {stop_time:g} s run (loaded system)       : {spread(full)} s")
-    print(f"  cold run, stop time 0 (master.simulate): {spread(cold)} s = {spread([100 * x for x in ratio[0]])} %")
-    print(f"  warm run, stop time 0 (loaded System)  : {spread(warm)} s = {spread([100 * x for x in ratio[1]])} %")
+    print(f"  {stop_time:g} s run (loaded system)              : {spread(full)} s")
+    print(f"  a new System, stop time 0 (read, unpack, load): {spread(cold)} s = {share(cold)} %")
+    print(f"  master.simulate, stop time 0 (its idle System): {spread(pooled)} s = {share(pooled)} %")
+    print(f"  warm run, stop time 0 (loaded System)         : {spread(warm)} s = {share(warm)} %")
 
 
 def timed_batch(ssp: Path, address: str, seeds, stop_time: float) -> tuple[float, float, object]:

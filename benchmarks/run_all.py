@@ -8,8 +8,9 @@ Per round (``--rounds``, the measurements interleaved, so a change of the machin
 - the 60 s pitch-sine system: the monolithic chain; our master (a loaded ``master.System``) Gauss-Seidel on
   the uniform clock, Gauss-Seidel on libcosim's nanosecond clock (``time_grid="ns"``), Jacobi; OSP libcosim
   (libcosimpy, in process) on the same .ssp, its set-up (``from_ssp_file``) apart from its steps; our
-  set-up (``master.simulate`` to stop time 0: read the .ssp, unpack, load, instantiate, initialise) and
-  that of a loaded ``master.System`` (instantiate, initialise: what a batch worker pays per run);
+  set-up: a new ``master.System`` (read the .ssp, unpack, load, instantiate, initialise, close: a process's
+  first run), a ``master.simulate`` call to stop time 0 after the first (on the idle System the first left),
+  and a run of a loaded ``master.System`` (instantiate, initialise: what a batch worker pays per run);
 - with ``--hour-rounds`` of them: a 1 h run in a child process, streamed to CSV
   (``master.simulate(..., output=CSV, keep=False)``): wall, CPU and peak memory (the child's maximum RSS).
 
@@ -143,6 +144,12 @@ def fmi_floor(sim: master.System) -> dict:
             "call": per_call_us(lambda: stepping.MEMMOVE(a, a + 8, 8))}
 
 
+def new_system(ssp: Path) -> None:
+    """A new master.System (read .ssp, unpack, load), one run to stop time 0, closed (files removed)."""
+    with master.System(ssp) as s:
+        s.simulate(0.0, progress=False)
+
+
 def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fmus: Path, first: bool) -> dict:
     """Every measurement once; {name: value}."""
     n = int(round(T / system.DT))
@@ -165,6 +172,7 @@ def one_round(ssp: Path, sim: master.System, params: dict, T: float, u: dict, fm
             stepping.run = run
     (m["cosim_setup"], m["cosim_setup_cpu"]), (m["cosim"], m["cosim_cpu"]) = libcosim(ssp, n)
     _, m["setup"], m["setup_cpu"] = timed(lambda: master.simulate(ssp, stop_time=0.0, progress=False))
+    _, m["new"], m["new_cpu"] = timed(lambda: new_system(ssp))
     _, m["warm"], m["warm_cpu"] = timed(lambda: sim.simulate(0.0, progress=False))
     for k, v in {**platform_floor(params, u["platform"]), **fmi_floor(sim)}.items():
         m[f"floor.{k}"] = v
@@ -219,7 +227,10 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
             ("our master, Jacobi, uniform clock", "jacobi", True),
             ("OSP libcosim (Jacobi, ns clock), its steps", "cosim", True),
             ("OSP libcosim, its set-up (from_ssp_file)", "cosim_setup", False),
-            ("our set-up (read .ssp, unpack, load, instantiate, initialise)", "setup", False),
+            ("our set-up, a new master.System (read .ssp, unpack, load, instantiate, initialise, close)",
+             "new", False),
+            ("our set-up per master.simulate call (the idle System of the first: instantiate, initialise)",
+             "setup", False),
             ("our set-up of a loaded master.System (instantiate, initialise)", "warm", False))
     for label, k, run in rows:
         lines.append(f"| {label} | {spread(col[k])} | {spread(col[k + '_cpu'])} | "
@@ -240,6 +251,9 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
         "(target ≤ 1.1)",
         f"- libcosim's steps / our Jacobi: {ratio('cosim', 'jacobi')} wall, {ratio('cosim', 'jacobi', '_cpu')} CPU "
         "(our speed relative to libcosim's; target ≥ 1.5)",
+        f"- set-up per run (target ≤ 30 ms): {spread([1e3 * x for x in col['setup']], '{:.0f}')} ms wall per "
+        f"master.simulate call, {spread([1e3 * x for x in col['warm']], '{:.0f}')} ms per run of a loaded System; "
+        f"the first run in a process, a new System: {spread([1e3 * x for x in col['new']], '{:.0f}')} ms",
         f"- target 100× real time (≤ {T / 100:g} s): co-simulation {spread(col['gs'])} s wall",
         f"- bit for bit (first round): co-simulation = chain {one['same_chain']}; ns clock = uniform clock "
         f"{one['same_ns']} (libcosim = our Jacobi: tests/test_master.py)",
@@ -302,6 +316,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         ssp = build.build_system(Path(tmp)) / f"{EXPERIMENT}.ssp"  # the FMUs of these sources
         with master.System(ssp) as sim:
+            master.simulate(ssp, stop_time=0.0, progress=False)  # the first call: the one that loads its System
             for i in range(args.rounds):
                 rounds.append(one_round(ssp, sim, params, T, u, Path(tmp) / "fmus", i == 0))
                 if i < args.hour_rounds:

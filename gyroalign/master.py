@@ -10,14 +10,21 @@ Per run (all checks before the first step):
 4. return the recorded connectors as a NumPy structured array, and write them as CSV
    if asked (gyroalign.result_csv).
 
-``System`` keeps a system read and its FMU libraries loaded for many runs; ``simulate`` is one.
+``System`` keeps a system read and its FMU libraries loaded for many runs; ``simulate`` is one,
+on an idle ``System`` of the same .ssp content when this process has one (the set-up of a loop of
+``simulate`` calls is then instantiate + initialise only).
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
+import hashlib
 import math
 import os
+import shutil
 import tempfile
+import threading
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -105,11 +112,79 @@ def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float
     into it as they are computed, a chunk of 1 % of the run held at a time (memory independent of
     the run's length), and None is returned. ``time_grid``: see
     ``stepping.communication_points`` (``ns`` reproduces OSP libcosim's step times).
-    One run of a ``System``; for many runs of one scenario keep a ``System``.
+    One run of a ``System``: an idle one of the same .ssp bytes that an earlier call left loaded
+    (up to IDLE_MAX, closed at exit or by ``close_idle``), else a new one.
     """
     _check_options(master, dt, time_grid)
-    with System(scenario) as s:
-        return s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid, keep)
+    s = _checkout(scenario)
+    try:
+        result = s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid, keep)
+    except SimulationError:  # a refused request or a failed run: every instance is freed, s is intact
+        _checkin(s)
+        raise
+    except BaseException:
+        s.close()
+        raise
+    _checkin(s)
+    return result
+
+
+IDLE_MAX = 4  # systems kept loaded for module-level simulate() calls (the most recently used)
+_idle: list = []
+_idle_lock = threading.Lock()
+
+
+def _checkout(scenario) -> System:
+    """An idle System of ``scenario``'s .ssp (same path and bytes), taken out of the pool, else a new one."""
+    ssp = resolve_scenario(scenario)
+    key = _key(ssp)
+    with _idle_lock:
+        for s in reversed(_idle):
+            if s.key == key:
+                _idle.remove(s)
+                return s
+    return System(ssp)
+
+
+def _checkin(s: System) -> None:
+    """Put ``s`` back as the most recently used; close the least recently used beyond IDLE_MAX."""
+    with _idle_lock:
+        _idle.append(s)
+        extra = _idle[:-IDLE_MAX]
+        del _idle[:-IDLE_MAX]
+    for e in extra:
+        e.close()
+
+
+def close_idle() -> None:
+    """Close the systems kept for module-level ``simulate`` (done at process exit)."""
+    with _idle_lock:
+        extra = _idle[:]
+        _idle.clear()
+    for e in extra:
+        e.close()
+
+
+def _forget_idle_in_child() -> None:
+    """A forked child neither uses nor closes its parent's systems (their files are the parent's)."""
+    global _idle_lock
+    _idle_lock = threading.Lock()
+    _idle.clear()
+
+
+atexit.register(close_idle)
+os.register_at_fork(after_in_child=_forget_idle_in_child)
+
+
+def _key(ssp: Path) -> tuple:
+    """What identifies a system: its .ssp's absolute path and the sha256 of its bytes."""
+    return str(ssp.resolve()), hashlib.sha256(ssp.read_bytes()).hexdigest()
+
+
+def _remove(folder: str, owner: int) -> None:
+    """Delete ``folder``, only in the process that made it (not in a forked child)."""
+    if os.getpid() == owner:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 class System:
@@ -119,11 +194,12 @@ class System:
 
     def __init__(self, scenario: str | os.PathLike = experiments.DEFAULT):
         self.ssp = resolve_scenario(scenario)
-        self._tmp = tempfile.TemporaryDirectory(prefix="gyroalign-")
+        self.key = _key(self.ssp)
+        work = tempfile.mkdtemp(prefix="gyroalign-")
+        self._remove = weakref.finalize(self, _remove, work, os.getpid())  # at close, collection or exit
         self.instances = []
         try:
-            work = Path(self._tmp.name)
-            instances, conns = read_system(self.ssp, work)
+            instances, conns = read_system(self.ssp, Path(work))
             self.feeds = check_wiring(instances, conns)
             for inst in instances:
                 _load(inst)
@@ -142,7 +218,7 @@ class System:
         for inst in self.instances:
             inst.fmu.freeLibrary()
         self.instances = []
-        self._tmp.cleanup()
+        self._remove()
 
     @property
     def guids(self) -> dict:

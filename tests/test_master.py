@@ -255,3 +255,63 @@ def test_a_streamed_run_equals_the_kept_one_and_holds_a_chunk(ssp_dir, tmp_path)
     assert peaks[False] < 0.2 * peaks[True]
     with pytest.raises(master.SimulationError, match="keep=False streams the run into output"):
         master.simulate(ssp_dir / "pitch_sin.ssp", stop_time=0.1, keep=False, progress=False)
+
+
+POOL_SCRIPT = r'''
+import os, sys, threading, zipfile
+import numpy as np
+from gyroalign import master
+
+ssp = sys.argv[1]
+a = master.simulate(ssp, stop_time=0.5, progress=False)
+(s,) = master._idle
+b = master.simulate(ssp, stop_time=0.5, progress=False)
+assert master._idle == [s], "the second call reuses the idle system"
+assert all(np.array_equal(a[f], b[f]) for f in a.dtype.names), "a reused system gives the same bits"
+folder = s.instances[0].fmu_dir
+
+pid = os.fork()
+if pid == 0:  # the child neither reuses nor deletes the parent's system; it exits through atexit
+    ok = master._idle == []
+    c = master.simulate(ssp, stop_time=0.5, progress=False)
+    ok = ok and all(np.array_equal(a[f], c[f]) for f in a.dtype.names)
+    sys.exit(0 if ok else 3)
+assert os.waitpid(pid, 0)[1] == 0, "forked child failed"
+assert folder.is_dir(), "a forked child deleted the parent's files"
+
+out = {}
+def run(i):
+    out[i] = master.simulate(ssp, stop_time=0.5, progress=False)
+threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+for t in threads: t.start()
+for t in threads: t.join()
+assert all(np.array_equal(a[f], out[i][f]) for i in out for f in a.dtype.names)
+assert len(master._idle) == 2, "two runs at once never share a system"
+
+with zipfile.ZipFile(ssp, "a") as z:  # other bytes at the same path: a new system
+    z.comment = b"changed"
+master.simulate(ssp, stop_time=0.1, progress=False)
+assert len(master._idle) == 3 and master._idle[-1] is not s
+print("ok")
+'''
+
+
+def test_simulate_reuses_an_idle_system_of_the_same_bytes(ssp_dir, tmp_path):
+    """Module-level simulate keeps the System it ran on: a second call on the same .ssp bytes reuses
+    it with the same result bits; other bytes at the same path get a new one; two threads at once
+    never share one; a forked child leaves the parent's files alone; nothing is left in the
+    temporary folder when the process exits."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    ssp = tmp_path / "pitch_sin.ssp"
+    shutil.copy(ssp_dir / "pitch_sin.ssp", ssp)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    p = subprocess.run([sys.executable, "-c", POOL_SCRIPT, str(ssp)], capture_output=True, text=True,
+                       env={**os.environ, "TMPDIR": str(tmp)}, timeout=300)
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr[-3000:]
+    left = [f.name for f in tmp.iterdir() if f.name != f"gyroalign-{os.getuid()}"]
+    assert left == []
