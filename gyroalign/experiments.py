@@ -49,8 +49,9 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/m
 # RRW; the FK's lead, its error in motion and at rest and the scale-factor uncertainty per axis frozen
 # from `python -m gyroalign.study --tune` on its tuning seed pair (results/estimators.md)
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
-BEST_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
-           "fk_error_rest": [0.002 * DEG, 0.005 * DEG, 0.002 * DEG], "scale_error": [0.0] * 3}
+BEST_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
+           "fk_error_rest": [0.002 * DEG, 0.005 * DEG, 0.002 * DEG], "scale_error": [0.0] * 3,
+           "fk_error_rate": [0.006, 0.008, 0.012]}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {

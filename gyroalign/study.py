@@ -4,7 +4,7 @@ results/estimators.png.
 
     python -m gyroalign.study                 # the study: 20 evaluation seed pairs per scenario
     python -m gyroalign.study --tune          # re-derive the frozen tunings on the tuning seed pairs
-    python -m gyroalign.study --ablation      # the steps from last round's best chain, tuning seed pairs
+    python -m gyroalign.study --ablation      # the steps from earlier rounds' best chains, tuning seed pairs
 
 Procedure:
 - Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
@@ -209,7 +209,8 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
 # the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
 # at rest and the scale-factor uncertainty (none on a data sheet) are tuned
 KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.05, 0.07, 0.1, 0.15)],
-            "fk_error_rest": [x * DEG for x in (0.002, 0.005, 0.01, 0.02)], "scale_error": [0.0, 0.03]}
+            "fk_error_rest": [x * DEG for x in (0.002, 0.005, 0.01, 0.02)], "scale_error": [0.0, 0.03],
+            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
@@ -245,19 +246,20 @@ def oracle(scenario: str) -> dict:
     return {"filter": "bias_kf", **found}
 
 
-# the steps from last round's best chain to this one (``--ablation``, TUNE_SEEDS only)
+# the steps from the best chain of two rounds ago to this one (``--ablation``, TUNE_SEEDS only)
 PREVIOUS_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0],
                "fk_error_rest": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG]}  # R constant, as then
+LAST_KF = {**experiments.BEST_KF, "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_error_rate": [0.0] * 3}
 ABLATION = (
-    ("last round: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
+    ("two rounds ago: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
      PREVIOUS_KF),
     ("+ the gyro alignment K̂⁻¹ (same filter)", True, PREVIOUS_KF),
-    ("+ fk_error of BEST_KF, R constant (no lead)", True,
-     {**experiments.BEST_KF, "fk_lead": [0.0] * 3, "fk_error_rest": experiments.BEST_KF["fk_error"]}),
-    ("+ fk_lead of BEST_KF, R constant", True,
-     {**experiments.BEST_KF, "fk_error_rest": experiments.BEST_KF["fk_error"]}),
-    ("+ fk_error_rest: BEST_KF", True, experiments.BEST_KF),
-    ("BEST_KF's lead without the alignment", False, experiments.BEST_KF),
+    ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", True,
+     {**LAST_KF, "fk_lead": [0.0] * 3, "fk_error_rest": LAST_KF["fk_error"]}),
+    ("+ fk_lead of BEST_KF, R constant", True, {**LAST_KF, "fk_error_rest": LAST_KF["fk_error"]}),
+    ("+ fk_error_rest of BEST_KF: last round's BEST_KF", True, LAST_KF),
+    ("+ fk_error_rate, fk_error 0.05/0.07/0.05°: BEST_KF", True, experiments.BEST_KF),
+    ("BEST_KF without the alignment", False, experiments.BEST_KF),
 )
 
 
@@ -591,7 +593,7 @@ def figure(raw: dict, best: str = "bias_kf") -> bytes:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the frozen tunings from the tuning seed pairs")
-    ap.add_argument("--ablation", action="store_true", help="print the steps from last round's best chain to "
+    ap.add_argument("--ablation", action="store_true", help="print the steps from earlier rounds' best chains to "
                     "this one on the tuning seed pairs")
     ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))

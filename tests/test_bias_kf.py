@@ -108,6 +108,25 @@ def test_R_is_the_rest_value_at_rest_and_the_motion_value_in_motion():
     assert checked > 1000
 
 
+def test_R_grows_with_the_square_of_the_rate_by_fk_error_rate():
+    """With fk_error_rate σ_ω, R_ii in motion is fk_error² + (σ_ω·m_i)², m_i² the rate's ω_i² low-passed
+    over motion_time (computed here on the true rates, apart from the filter): within 5 % at ≥ 5 m_0."""
+    T, n, c, tau = 0.01, 6000, 0.02, 1.0
+    rng = np.random.default_rng(5)
+    arw, moving = 0.05 * DEG, 0.1 * DEG
+    f = FuzzyEKF(filter="bias_kf", arw=[arw] * 3, fk_error=[moving] * 3, fk_error_rest=[0.005 * DEG] * 3,
+                 fk_error_rate=[c] * 3, motion_threshold=1.0 * DEG, motion_time=tau)
+    w, att = motion(n, T)
+    m2, checked = np.zeros(3), 0
+    for k in range(n):
+        f.step(k * T, T, np.r_[w[k] + rng.normal(0.0, arw / math.sqrt(T), 3), att[k], 1.0])
+        m2 += T / tau * (w[k] * w[k] - m2)
+        if k > 500 and np.linalg.norm(w[k - 500:k], axis=1).min() > 5.0 * DEG:
+            checked += 1
+            assert np.all(np.abs(np.diag(f.kf.R) / (moving**2 + c**2 * m2) - 1.0) < 0.05)
+    assert checked > 1000 and c**2 * m2.max() > 0.2 * moving**2  # the rate term is a fifth of R or more
+
+
 def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
     f = FuzzyEKF(filter="bias_kf", x0=[0.01, 0.02, 0.03])
     y = f.step(0.0, 0.01, np.r_[0.1, 0.1, 0.1, 0.5, 0.5, 0.5, 0.0])
@@ -118,7 +137,7 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
                                  {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
-                                 {"motion_time": 0.0}])
+                                 {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3}])
 def test_bias_filter_parameters_out_of_range_are_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         FuzzyEKF(**bad)

@@ -15,11 +15,13 @@ z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
     H  = ∂h/∂x = [I 0 I] + diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
     y  = wrap(z − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
-R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²)): the FK's white error, σ_r at rest (there FK is off by
-its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
-transmissions' and the plate's ringing the encoders do not see); m² = |ω|² low-passed over τ_m less
-its ARW part ΣN²/T (the motion the gyro sees, noise removed), m_0 the threshold. Adaptive (covariance
-matching, Mehra 1972 / Mohamed and Schwarz 1999), per axis i, λ = T/τ_a:
+R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
+is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
+transmissions' and the plate's ringing the encoders do not see), growing on axis i by σ_ω,i per unit of
+the rate about that axis (what the lead model leaves of the transmissions' deflection, larger the faster
+the axis moves); m² = |ω|² and m_i² = ω_i² low-passed over τ_m less their ARW parts ΣN²/T and N_i²/T
+(the motion the gyro sees, noise removed), m_0 the threshold.
+Adaptive (covariance matching, Mehra 1972 / Mohamed and Schwarz 1999), per axis i, λ = T/τ_a:
     C_i ← C_i + λ(y_i² − C_i),   R_ii = max(C_i − (H P⁻ Hᵀ)_ii, R_ii of the line above)
 so R grows while the innovations are larger than the filter expects, never below the prior. A bias B
 is modelled as a random walk of the same strength as the Gauss-Markov process of variance B², correlation
@@ -39,9 +41,10 @@ class BiasKF:
 
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
                  adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest, motion_threshold: float,
-                 motion_time: float):
+                 motion_time: float, rate_var):
         """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
-        (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m."""
+        (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m,
+        rate_var σ_ω² per axis."""
         self.n_c = 3 if corr_time > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
@@ -61,9 +64,12 @@ class BiasKF:
         self.R0 = np.asarray(fk_var, dtype=float)
         self.R_rest = np.asarray(fk_var_rest, dtype=float)
         self.m0_2 = motion_threshold**2
+        self.R_rate = np.asarray(rate_var, dtype=float)
         self.mu = dt / motion_time  # the motion's low pass, per step
         self.ms = 0.0  # low-passed |ω|²
-        self.noise_ms = float(np.sum(q_att)) / dt**2  # its part from the ARW: Σ N²/T
+        self.ms_i = np.zeros(3)  # low-passed ω_i²
+        self.noise_ms_i = np.asarray(q_att, dtype=float) / dt**2  # their parts from the ARW: N_i²/T
+        self.noise_ms = float(np.sum(self.noise_ms_i))  # Σ N²/T
         self.R = np.diag(self.R0)
         self.lam = None if adapt_time is None else dt / np.asarray(adapt_time, dtype=float)
         self.C = self.R0.copy()
@@ -80,6 +86,7 @@ class BiasKF:
         self.a_dot_T = T * (E @ w)  # T·ȧ = a⁻ − a, and T·∂ȧ/∂x:
         self.da_dot_T = F[:3] - self.H0a
         x[:3] += self.a_dot_T
+        self.ms_i += self.mu * (w * w - self.ms_i)
         self.ms += self.mu * (w @ w - self.ms)
         x[6:] *= self.rho
         self.P = F @ self.P @ F.T + self.Q
@@ -94,6 +101,7 @@ class BiasKF:
         HPH = H @ P @ H.T
         m2 = max(self.ms - self.noise_ms, 0.0)
         R = self.R_rest + (self.R0 - self.R_rest) * (m2 / (m2 + self.m0_2))
+        R = R + self.R_rate * np.maximum(self.ms_i - self.noise_ms_i, 0.0)
         if self.lam is not None:
             self.C += self.lam * (y * y - self.C)
             R = np.maximum(self.C - HPH.diagonal(), R)

@@ -94,6 +94,9 @@ class FuzzyEKF(Core):
         Port("fk_error_rest", "parameter", "bias filters: white FK attitude error at rest (1 sigma); R moves from "
              "fk_error_rest^2 at rest to fk_error^2 in motion as m^2/(m^2 + motion_threshold^2)", unit="rad",
              start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
+        Port("fk_error_rate", "parameter", "bias filters: FK attitude error per unit of the body rate about its "
+             "axis (1 sigma): R_ii grows by (fk_error_rate_i·m_i)^2, m_i^2 = rate_i^2 low-passed over motion_time "
+             "less its ARW part", unit="s", start=(0.0,) * 3, min=0.0, max=1.0, **A3),
         Port("motion_threshold", "parameter", "bias filters: body rate m at which R is halfway between rest and "
              "motion; m^2 = |rate|^2 low-passed over motion_time less its ARW part", unit="rad/s", start=DEG,
              display_unit="deg/s", min=1e-6, max=10.0),
@@ -157,7 +160,8 @@ class FuzzyEKF(Core):
         return BiasKF(p["x0"], p["P0"], p["bias_sigma0"] ** 2, p["arw"] ** 2 * dt, q_bias, p["fk_error"] ** 2,
                       p["fk_colour"] ** 2, p["fk_corr_time"], p["scale_error"],
                       p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
-                      p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"])
+                      p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
+                      p["fk_error_rate"] ** 2)
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
