@@ -144,6 +144,11 @@ def fmi_floor(sim: master.System) -> dict:
             "call": per_call_us(lambda: stepping.MEMMOVE(a, a + 8, 8))}
 
 
+def short_load() -> str:
+    """``a / b / c, steal s %``: the load average and the hypervisor's share of the CPU time since the last call."""
+    return load().removeprefix("load average ").replace(" (1 / 5 / 15 min)", "").replace(" since the last line", "")
+
+
 def new_system(ssp: Path) -> None:
     """A new master.System (read .ssp, unpack, load), one run to stop time 0, closed (files removed)."""
     with master.System(ssp) as s:
@@ -195,7 +200,8 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
         f"{len(rounds)} interleaved rounds. The machine is shared by several agents: wall time includes the time "
         "the others held the two cores, CPU time (this process's) does not, so both are given.",
         "",
-        "Load average (1 / 5 / 15 min) at the start, after each round and at the end: " + "; ".join(loads) + ".",
+        "Load average (1 / 5 / 15 min) at the start and after each round, with the share of the CPU time the "
+        "hypervisor stole during the round (/proc/stat): " + "; ".join(loads) + ".",
         "",
         "### Model cores and FMU cycles (µs per 10 ms step, 60 s pitch sine inputs)",
         "",
@@ -312,7 +318,7 @@ def main(argv=None) -> int:
     params = experiments.get(EXPERIMENT).params
     rec = chain.run_chain(params, T)
     u = {name: chain.chain_inputs(rec, name)[:-1] for name in system.COMPONENTS}
-    loads, rounds, hours = [load().split(" (")[0].removeprefix("load average ")], [], []
+    loads, rounds, hours = [short_load()], [], []
     with tempfile.TemporaryDirectory() as tmp:
         ssp = build.build_system(Path(tmp)) / f"{EXPERIMENT}.ssp"  # the FMUs of these sources
         with master.System(ssp) as sim:
@@ -321,9 +327,9 @@ def main(argv=None) -> int:
                 rounds.append(one_round(ssp, sim, params, T, u, Path(tmp) / "fmus", i == 0))
                 if i < args.hour_rounds:
                     hours.append(hour_run(ssp, args.hour))
-                loads.append(load().split(" (")[0].removeprefix("load average "))
+                loads.append(short_load())
                 print(f"round {i + 1}/{args.rounds}: co-simulation {rounds[-1]['gs']:.2f} s, chain "
-                      f"{rounds[-1]['chain']:.2f} s; {load()}", file=sys.stderr)
+                      f"{rounds[-1]['chain']:.2f} s; load average {loads[-1]}", file=sys.stderr)
     text = report(rounds, hours, T, loads, args)
     print(text)
     bench_batch.write_section(args.out, text, SECTION, block=False)

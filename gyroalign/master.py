@@ -11,8 +11,8 @@ Per run (all checks before the first step):
    if asked (gyroalign.result_csv).
 
 ``System`` keeps a system read and its FMU libraries loaded for many runs; ``simulate`` is one,
-on an idle ``System`` of the same .ssp content when this process has one (the set-up of a loop of
-``simulate`` calls is then instantiate + initialise only).
+on an idle ``System`` of the same .ssp (path and bytes) when this process has one (the set-up of a
+loop of ``simulate`` calls is then instantiate + initialise only).
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import atexit
 import contextlib
 import hashlib
 import math
+import multiprocessing.util
 import os
 import shutil
 import tempfile
@@ -52,11 +53,16 @@ from .ssp_system import (
 from .stepping import TIME_GRIDS
 
 MASTERS = ("gauss-seidel", "jacobi")
+
+_load_lock = threading.Lock()  # fmpy changes the process's working directory while it loads a library
+
+
 def _load(inst: Component) -> None:
     """Load the library of ``inst``'s unpacked FMU (``inst.fmu``, not yet instantiated)."""
     md = inst.md
-    inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(inst.fmu_dir),
-                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
+    with _load_lock:
+        inst.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(inst.fmu_dir),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
 
 
 def _instantiate(inst: Component, values: list, stop_time: float) -> None:
@@ -112,15 +118,17 @@ def simulate(scenario: str | os.PathLike = experiments.DEFAULT, stop_time: float
     into it as they are computed, a chunk of 1 % of the run held at a time (memory independent of
     the run's length), and None is returned. ``time_grid``: see
     ``stepping.communication_points`` (``ns`` reproduces OSP libcosim's step times).
-    One run of a ``System``: an idle one of the same .ssp bytes that an earlier call left loaded
-    (up to IDLE_MAX, closed at exit or by ``close_idle``), else a new one.
+    One run of a ``System``: an idle one of the same .ssp (path and bytes) that an earlier call left
+    loaded (up to IDLE_MAX, closed at exit or by ``close_idle``), else a new one. A run that failed
+    after its FMUs were instantiated closes its System (an FMU may be left in error), one refused
+    before puts it back.
     """
     _check_options(master, dt, time_grid)
     s = _checkout(scenario)
     try:
         result = s.simulate(stop_time, master, output, record, ssv, parameters, dt, progress, time_grid, keep)
-    except SimulationError:  # a refused request or a failed run: every instance is freed, s is intact
-        _checkin(s)
+    except SimulationError:  # refused before instantiation: s is intact
+        _checkin(s) if not s.ran else s.close()
         raise
     except BaseException:
         s.close()
@@ -148,6 +156,7 @@ def _checkout(scenario) -> System:
 
 def _checkin(s: System) -> None:
     """Put ``s`` back as the most recently used; close the least recently used beyond IDLE_MAX."""
+    _close_idle_at_exit()
     with _idle_lock:
         _idle.append(s)
         extra = _idle[:-IDLE_MAX]
@@ -165,6 +174,18 @@ def close_idle() -> None:
         e.close()
 
 
+_exit_registered = [None]  # the process that registered close_idle for its exit
+
+
+def _close_idle_at_exit() -> None:
+    """Once per process: close_idle at its exit, before the systems' own finalizers (atexit runs the
+    last registered first), and in a multiprocessing worker, which leaves by os._exit."""
+    if _exit_registered[0] != os.getpid():
+        _exit_registered[0] = os.getpid()
+        atexit.register(close_idle)
+        multiprocessing.util.Finalize(None, close_idle, exitpriority=10)
+
+
 def _forget_idle_in_child() -> None:
     """A forked child neither uses nor closes its parent's systems (their files are the parent's)."""
     global _idle_lock
@@ -172,7 +193,6 @@ def _forget_idle_in_child() -> None:
     _idle.clear()
 
 
-atexit.register(close_idle)
 os.register_at_fork(after_in_child=_forget_idle_in_child)
 
 
@@ -198,6 +218,7 @@ class System:
         work = tempfile.mkdtemp(prefix="gyroalign-")
         self._remove = weakref.finalize(self, _remove, work, os.getpid())  # at close, collection or exit
         self.instances = []
+        self.ran = False  # whether the last run instantiated the FMUs
         try:
             instances, conns = read_system(self.ssp, Path(work))
             self.feeds = check_wiring(instances, conns)
@@ -236,6 +257,7 @@ class System:
                  time_grid: str = "uniform", keep: bool = True) -> np.ndarray | None:
         """One co-simulation run: the arguments and the result of the module's ``simulate``."""
         _check_options(master, dt, time_grid)
+        self.ran = False  # set when the FMUs are instantiated
         if not keep and output is None:
             raise SimulationError("keep=False streams the run into output: give output")
         if output is not None and not Path(output).parent.is_dir():
@@ -261,6 +283,7 @@ class System:
 
     def _run(self, instances, values, stop_time, plan, dt, master, progress, time_grid, sink):
         """Instantiate, initialise and step every instance; free them whatever happens."""
+        self.ran = True
         try:
             for inst in instances:
                 try:

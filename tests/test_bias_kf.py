@@ -43,7 +43,7 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
                                  "scale_error": [0.02] * 3},
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
-                                 "fk_error_rest": [0.002 * DEG] * 3}])
+                                 "fk_error_rest": [0.002 * DEG] * 3, "fk_error_rate": [0.006, 0.008, 0.012]}])
 def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
     """1 h at 0.1 s (36 000 steps), noisy rates and FK, biases drifting: P symmetric to 1e-12 relative,
     every eigenvalue > 0, at every 100th step."""

@@ -258,49 +258,81 @@ def test_a_streamed_run_equals_the_kept_one_and_holds_a_chunk(ssp_dir, tmp_path)
 
 
 POOL_SCRIPT = r'''
-import os, sys, threading, zipfile
+import multiprocessing, os, sys, threading, zipfile
 import numpy as np
 from gyroalign import master
 
 ssp = sys.argv[1]
+same = lambda x, y: all(np.array_equal(x[f], y[f]) for f in x.dtype.names)
 a = master.simulate(ssp, stop_time=0.5, progress=False)
 (s,) = master._idle
 b = master.simulate(ssp, stop_time=0.5, progress=False)
 assert master._idle == [s], "the second call reuses the idle system"
-assert all(np.array_equal(a[f], b[f]) for f in a.dtype.names), "a reused system gives the same bits"
+assert same(a, b), "a reused system gives the same bits"
 folder = s.instances[0].fmu_dir
 
 pid = os.fork()
 if pid == 0:  # the child neither reuses nor deletes the parent's system; it exits through atexit
-    ok = master._idle == []
-    c = master.simulate(ssp, stop_time=0.5, progress=False)
-    ok = ok and all(np.array_equal(a[f], c[f]) for f in a.dtype.names)
+    ok = master._idle == [] and same(a, master.simulate(ssp, stop_time=0.5, progress=False))
     sys.exit(0 if ok else 3)
 assert os.waitpid(pid, 0)[1] == 0, "forked child failed"
 assert folder.is_dir(), "a forked child deleted the parent's files"
 
-out = {}
+def child_run(q):  # a multiprocessing worker leaves by os._exit: its system must still be closed
+    q.put(same(a, master.simulate(ssp, stop_time=0.5, progress=False)))
+ctx = multiprocessing.get_context("fork")
+q = ctx.Queue()
+p = ctx.Process(target=child_run, args=(q,))
+p.start()
+assert q.get(timeout=120) and (p.join(120), p.exitcode)[1] == 0, "multiprocessing child failed"
+
+barrier = threading.Barrier(2, timeout=120)  # both runs inside System.simulate at once
+held, out = master.System.simulate, {}
+master.System.simulate = lambda self, *args, **kw: (barrier.wait(), held(self, *args, **kw))[1]
 def run(i):
     out[i] = master.simulate(ssp, stop_time=0.5, progress=False)
 threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
 for t in threads: t.start()
 for t in threads: t.join()
-assert all(np.array_equal(a[f], out[i][f]) for i in out for f in a.dtype.names)
-assert len(master._idle) == 2, "two runs at once never share a system"
+master.System.simulate = held
+assert all(same(a, out[i]) for i in range(2))
+assert len({id(x) for x in master._idle}) == 2, "two runs at once never share a system"
 
-with zipfile.ZipFile(ssp, "a") as z:  # other bytes at the same path: a new system
+bad = {"motion_profile.scenario": "heave_sin", "motion_profile.heave_amplitude": 0.5,
+       "motion_profile.t_rest": 0.05, "motion_profile.t_ramp": 0.05, "motion_profile.period": 0.5}
+try:  # a run that fails after instantiation closes its system
+    master.simulate(ssp, stop_time=2.0, parameters=bad, progress=False)
+    raise AssertionError("the bad run did not fail")
+except master.SimulationError:
+    pass
+assert len(master._idle) == 1
+try:  # one refused before instantiation puts it back
+    master.simulate(ssp, stop_time=0.5, parameters={"gyro.no_such": 1.0}, progress=False)
+except master.SimulationError:
+    pass
+assert len(master._idle) == 1
+
+master.IDLE_MAX = 2
+with zipfile.ZipFile(ssp, "a") as z:  # other bytes at the same path: a new system; the oldest closed
     z.comment = b"changed"
 master.simulate(ssp, stop_time=0.1, progress=False)
-assert len(master._idle) == 3 and master._idle[-1] is not s
+(old,) = [x for x in master._idle if x.key != master._idle[-1].key]
+assert len(master._idle) == 2
+with zipfile.ZipFile(ssp, "a") as z:  # a third version: the least recently used is closed
+    z.comment = b"changed again"
+master.simulate(ssp, stop_time=0.1, progress=False)
+assert len(master._idle) == 2 and old not in master._idle and old.instances == [], "LRU eviction"
+assert not folder.exists(), "a closed system's files are removed at once"  # s: closed by now
 print("ok")
 '''
 
 
 def test_simulate_reuses_an_idle_system_of_the_same_bytes(ssp_dir, tmp_path):
     """Module-level simulate keeps the System it ran on: a second call on the same .ssp bytes reuses
-    it with the same result bits; other bytes at the same path get a new one; two threads at once
-    never share one; a forked child leaves the parent's files alone; nothing is left in the
-    temporary folder when the process exits."""
+    it with the same result bits; other bytes at the same path get a new one, the least recently used
+    beyond IDLE_MAX is closed; two runs at once never share one; a failed run closes its System, a
+    refused one puts it back; a forked child leaves the parent's files alone; nothing is left in the
+    temporary folder when the process and its children (a multiprocessing worker among them) exit."""
     import os
     import shutil
     import subprocess
