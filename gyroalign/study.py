@@ -208,9 +208,9 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
 # the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
 # at rest and the scale-factor uncertainty (none on a data sheet) are tuned
-KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.05, 0.07, 0.1, 0.15)],
+KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)],
             "fk_error_rest": [x * DEG for x in (0.002, 0.005, 0.01, 0.02)], "scale_error": [0.0, 0.03],
-            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012]}
+            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
@@ -498,7 +498,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) from `python -m gyroalign.study --tune` "
          f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (cost per axis: Σ over the "
          f"scenarios of RMS/RMS_FK). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw; no FK "
-         "lead, no rest/motion R) is "
+         "lead, no rest/motion or rate-dependent R) is "
          f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
@@ -513,9 +513,12 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
           "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one "
           "frozen tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK "
-          "model pays (the lead on the sines' moving axis, R from rest to motion at rest) and above it where the "
-          "scenario's optimum is far from the nine-motion compromise (the yaw sine wants a far lower yaw gain, the "
-          "2.2 s pitch sine the lowest pitch gain).",
+          "model pays: the lead on the sines' moving axis, R from rest to motion, and R growing with the rate about "
+          "each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the faster it moves "
+          "(the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it on heave and "
+          "the cueing profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz rumble "
+          "and its ramps): the tuning trades them for the sines (tuning pair: the profile 0.0490 → 0.0525°, the yaw "
+          "sine 0.0535 → 0.0348°; gyroalign_components/fuzzy_ekf/README.md).",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
           "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
