@@ -7,7 +7,9 @@
 - throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
   workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
   CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
-  the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows;
+  the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; and
+  before each pair the machine's own ceiling: one plain CPU-bound Python loop alone against two at once
+  (two vCPUs that share a physical core, its caches or its clock slow each other down);
 - instead, with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the
   default cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker (its own
   section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
@@ -113,7 +115,25 @@ def timed_batch(ssp: Path, address: str, seeds, stop_time: float) -> tuple[float
     return wall, cpu, table
 
 
+def spin(n: int) -> float:
+    """Wall s of n iterations of a plain CPU-bound Python loop (no memory traffic to speak of)."""
+    t, x = time.perf_counter(), 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t
+
+
+def ceiling(pool, n: int = 10_000_000) -> float:
+    """The machine's own parallel efficiency for CPU-bound Python, in %: the same loop in one process
+    alone and in two at once (warm pool), the one's wall time over the pair's mean."""
+    alone = pool.submit(spin, n).result()
+    pair = [f.result() for f in [pool.submit(spin, n) for _ in range(2)]]
+    return 100 * alone / statistics.mean(pair)
+
+
 def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
+    from concurrent.futures import ProcessPoolExecutor
+
     from dask.distributed import LocalCluster
 
     print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers:")
@@ -124,8 +144,10 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                     for n in (1, 2)}
         print(f"  two LocalClusters (1 and 2 workers) started in {time.perf_counter() - t:.1f} s")
         thr, share, per_cpu, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
+        pool, ceil = stack.enter_context(ProcessPoolExecutor(2)), []
         seed = 1
         for _ in range(repeat):
+            ceil.append(ceiling(pool))
             for n, cluster in clusters.items():
                 seeds = range(seed, seed + n * runs)
                 seed += n * runs
@@ -135,7 +157,8 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                 per_cpu[n].append(n * runs * stop_time / cpu)
                 per_run[n] += table["wall_s"].tolist()
             print(f"    pair {len(thr[1])}: {thr[1][-1]:.1f} / {thr[2][-1]:.1f} simulated s per wall s, "
-                  f"efficiency {100 * thr[2][-1] / (2 * thr[1][-1]):.0f} %; {load()}")
+                  f"efficiency {100 * thr[2][-1] / (2 * thr[1][-1]):.0f} % (machine ceiling {ceil[-1]:.0f} %); "
+                  f"{load()}")
     eff = [100 * b / (2 * a) for a, b in zip(thr[1], thr[2])]
     eff_cpu = [100 * b / a for a, b in zip(per_cpu[1], per_cpu[2])]
     for n in (1, 2):
@@ -144,6 +167,9 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
               f"{spread(per_cpu[n])} simulated s / worker CPU s")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
+    print(f"  the machine's ceiling (a plain CPU-bound Python loop, 1 process alone / 2 at once): "
+          f"{spread(ceil, '{:.0f}')} %; the batch's efficiency / the ceiling: "
+          f"{spread([100 * e / c for e, c in zip(eff, ceil)], '{:.0f}')} %")
 
 
 def monte_carlo(ssp: Path, stop_time: float, n: int, budget: float | None, chunk: int = 50) -> None:
