@@ -134,14 +134,10 @@ def ceiling(pool, n: int = 10_000_000) -> float:
 def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
     from concurrent.futures import ProcessPoolExecutor
 
-    from dask.distributed import LocalCluster
-
     print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers:")
     with contextlib.ExitStack() as stack:
         t = time.perf_counter()
-        clusters = {n: stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                        dashboard_address=":0", silence_logs=40))
-                    for n in (1, 2)}
+        clusters = {n: stack.enter_context(batch.local_cluster(n)) for n in (1, 2)}
         print(f"  two LocalClusters (1 and 2 workers) started in {time.perf_counter() - t:.1f} s")
         thr, share, per_cpu, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
         pool, ceil = stack.enter_context(ProcessPoolExecutor(2)), []

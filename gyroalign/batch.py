@@ -252,12 +252,14 @@ RETRIES = 1  # times the scheduler of our LocalCluster reruns a run whose worker
 def local_cluster(workers: int | None = None):
     """The LocalCluster ``run`` starts: ``workers`` single-threaded worker processes (default: one per
     core) under nannies that restart a worker that dies; a run whose worker died under it is retried
-    RETRIES times, then it fails with KilledWorker."""
+    RETRIES times, then it fails with KilledWorker. The workers' statistical profiler (a stack sample of
+    every thread each 10 ms, holding the GIL the runs need) is off."""
     import dask
     from dask.distributed import LocalCluster
 
     # dashboard_address ":0": the scheduler's HTTP server on a free port (8787 may be another cluster's)
-    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}), \
+    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES,
+                          "distributed.worker.profile.enabled": False}), \
             LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
         yield cluster
