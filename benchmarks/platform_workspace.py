@@ -3,8 +3,9 @@
 Prints, for every MotionProfile scenario at its default amplitudes (csv excluded: no default file) and
 for a 6-D grid over the box ±30 mm, ±10° about home, the largest condition number of
 ∂q/∂[x y z, L·φ, L·θ, L·ψ] (L = joint radius, dimensionless) and of the Newton matrix Φ_X, and where;
-and, from 60 s of each scenario through the Platform core, the largest transmission deflection
-|q_load − q_motor| (backlash + compliance after the encoders) against the compliance travel.
+the joints' peak-to-peak travel after the first 10 s (the IK of the commanded poses); and, from 60 s
+of each scenario through the Platform core, the largest transmission deflection |q_load − q_motor|
+(backlash + compliance after the encoders) against the compliance travel.
 
     python benchmarks/platform_workspace.py
 """
@@ -44,6 +45,9 @@ def main():
         poses = MotionProfile(scenario=name).pose(t)
         allposes.append(poses)
         show(name, worst(plat, poses[::5]))
+        q = np.array([kin.inverse_kinematics(plat.nominal, X) for X in poses[1000::5]])  # after the ramp
+        print(f"{'':10s} joint travel peak to peak (legs l1 l2 l3, sliders s1 s2 s3): "
+              f"{' '.join(f'{x:.2f}' for x in np.ptp(q, axis=0) * 1e3)} mm")
         print(f"{'':10s} largest |q_load - q_motor| {deflection(name) * 1e3:.3f} mm "
               f"(compliance travel {plat.p['transmission_travel'] * 1e3:.1f} mm)")
     half = np.array([0.03, 0.03, 0.03] + [math.radians(10.0)] * 3)
