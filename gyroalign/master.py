@@ -159,19 +159,21 @@ def _checkin(s: System) -> None:
     _close_idle_at_exit()
     with _idle_lock:
         _idle.append(s)
-        extra = _idle[:-IDLE_MAX]
-        del _idle[:-IDLE_MAX]
+    _trim(IDLE_MAX)
+
+
+def _trim(keep: int) -> None:
+    """Close the least recently used idle systems beyond the newest ``keep`` (outside the lock)."""
+    with _idle_lock:
+        extra = _idle[:max(len(_idle) - keep, 0)]
+        del _idle[:len(extra)]
     for e in extra:
         e.close()
 
 
 def close_idle() -> None:
     """Close the systems kept for module-level ``simulate`` (done at process exit)."""
-    with _idle_lock:
-        extra = _idle[:]
-        _idle.clear()
-    for e in extra:
-        e.close()
+    _trim(0)
 
 
 _exit_registered = [None]  # the process that registered close_idle for its exit
