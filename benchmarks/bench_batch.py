@@ -5,11 +5,17 @@
   first (on the System the first left idle) and a warm one (a loaded master.System: instantiate and
   initialise only — what a batch worker pays per run), stop time 0;
 - throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
-  workers, alternating, and the parallel efficiency thr(2) / (2 thr(1)) of each pair; with the
-  CPU time the workers got per wall second (below 1 per worker: the cores were busy elsewhere) and
-  the simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; and
-  before each pair the machine's own ceiling: one plain CPU-bound Python loop alone against two at once
-  (two vCPUs that share a physical core, its caches or its clock slow each other down);
+  workers (batch.CLUSTER_CONFIG) and of 2 workers with Dask's default settings, in alternating order, each
+  cluster started for its batch and the only one alive (an idle cluster's event loops take CPU too),
+  its workers' systems loaded first; the parallel efficiency thr(2) / (2 thr(1)) of each round; the
+  CPU every thread but the runs' used during the batch and in 3 idle seconds before it (the client,
+  scheduler and nannies in this process, the workers' event loops); the CPU time the workers got per
+  wall second (below 1 per worker: the cores were busy elsewhere, or stolen by the hypervisor) and the
+  simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; and
+  before each round the machine's own ceilings: one plain CPU-bound Python loop alone against two at
+  once (two vCPUs that share a physical core, its caches or its clock slow each other down), and one
+  run of the same loaded system in a plain process alone against two at once (no Dask: what any
+  engine could reach with this workload on this machine);
 - instead, with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the
   default cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker (its own
   section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
@@ -99,23 +105,44 @@ def overhead(ssp: Path, stop_time: float, repeat: int) -> None:
     print(f"  warm run, stop time 0 (loaded System)         : {spread(warm)} s = {share(warm)} %")
 
 
-def timed_batch(ssp: Path, address: str, seeds, stop_time: float) -> tuple[float, float, object]:
-    """(wall s, CPU s the workers used, table) of one batch on the cluster at ``address``."""
-    from dask.distributed import Client
+def thread_cpu(pids) -> dict:
+    """(pid, thread id) -> CPU s so far, of every thread of the processes ``pids``."""
+    import psutil
 
+    out = {}
+    for pid in pids:
+        with contextlib.suppress(psutil.Error):
+            out.update({(pid, t.id): t.user_time + t.system_time for t in psutil.Process(pid).threads()})
+    return out
+
+
+def idle_cpu(c, seconds: float) -> float:
+    """The CPU an idle cluster (the workers of client ``c``, and this process) uses, in % of one core."""
+    pids = [os.getpid(), *c.run(os.getpid).values()]
+    before = thread_cpu(pids)
+    time.sleep(seconds)
+    return 100 * sum(v - before.get(k, 0.0) for k, v in thread_cpu(pids).items()) / seconds
+
+
+def timed_batch(ssp: Path, c, seeds, stop_time: float) -> tuple[float, float, float, object]:
+    """(wall s, CPU s the workers used, CPU s of every other thread, table) of one batch on the cluster
+    of client ``c``. The other threads: this process's (the client, and a LocalCluster's scheduler and
+    nannies) and the workers' threads but the one that ran the batch (the one that used the most CPU)."""
     runs = batch.plan(ssp, seeds=seeds, stop_time=stop_time)
-    with Client(address) as c:
-        cpu0 = sum(c.run(cpu_seconds).values())
-        t = time.perf_counter()
-        table = batch.run(runs, scheduler=address, show_progress=False)
-        wall = time.perf_counter() - t
-        cpu = sum(c.run(cpu_seconds).values()) - cpu0
+    pids = [os.getpid(), *c.run(os.getpid).values()]
+    cpu0, threads0 = sum(c.run(cpu_seconds).values()), thread_cpu(pids)
+    t = time.perf_counter()
+    table = batch.run(runs, scheduler=c.scheduler.address, show_progress=False)
+    wall = time.perf_counter() - t
+    cpu, threads = sum(c.run(cpu_seconds).values()) - cpu0, thread_cpu(pids)
+    used = {k: v - threads0.get(k, 0.0) for k, v in threads.items()}
+    run_threads = sum(max(v for k, v in used.items() if k[0] == pid) for pid in pids[1:])
     if (table["status"] != "ok").any():
         raise RuntimeError(f"runs failed: {table.loc[table['status'] != 'ok', 'error'].tolist()}")
-    return wall, cpu, table
+    return wall, cpu, sum(used.values()) - run_threads, table
 
 
-def spin(n: int) -> float:
+def spin(n: int = 10_000_000) -> float:
     """Wall s of n iterations of a plain CPU-bound Python loop (no memory traffic to speak of)."""
     t, x = time.perf_counter(), 0
     for i in range(n):
@@ -123,49 +150,82 @@ def spin(n: int) -> float:
     return time.perf_counter() - t
 
 
-def ceiling(pool, n: int = 10_000_000) -> float:
-    """The machine's own parallel efficiency for CPU-bound Python, in %: the same loop in one process
-    alone and in two at once (warm pool), the one's wall time over the pair's mean."""
-    alone = pool.submit(spin, n).result()
-    pair = [f.result() for f in [pool.submit(spin, n) for _ in range(2)]]
+_PLAIN: dict = {}  # .ssp -> this process's loaded master.System (plain_run)
+
+
+def plain_run(ssp: str, stop_time: float) -> float:
+    """Wall s of one run of ``ssp``'s system in this plain process (loaded the first time, not timed)."""
+    s = _PLAIN.get(ssp) or _PLAIN.setdefault(ssp, master.System(ssp))
+    t = time.perf_counter()
+    s.simulate(stop_time, progress=False)
+    return time.perf_counter() - t
+
+
+def ceiling(pool, task, *args) -> float:
+    """The machine's own parallel efficiency for ``task``, in %: in one process of ``pool`` alone and
+    in both at once, the one's wall time over the pair's mean."""
+    alone = pool.submit(task, *args).result()
+    pair = [f.result() for f in [pool.submit(task, *args) for _ in range(2)]]
     return 100 * alone / statistics.mean(pair)
+
+
+def preload(run) -> None:
+    """Load ``run``'s system in this worker (what its first run would pay)."""
+    batch._system(run)
 
 
 def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
     from concurrent.futures import ProcessPoolExecutor
 
-    print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers:")
-    with contextlib.ExitStack() as stack:
-        t = time.perf_counter()
-        clusters = {n: stack.enter_context(batch.local_cluster(n)) for n in (1, 2)}
-        print(f"  two LocalClusters (1 and 2 workers) started in {time.perf_counter() - t:.1f} s")
-        thr, share, per_cpu, per_run = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
-        pool, ceil = stack.enter_context(ProcessPoolExecutor(2)), []
+    from dask.distributed import Client
+
+    print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers "
+          "and 2 workers with Dask's defaults (batch.CLUSTER_CONFIG but the retries left out), each on a "
+          "LocalCluster of its own, the only one alive, its workers' systems loaded before the batch:")
+    setups = {"1": (1, None), "2": (2, None), "2 dask": (2, {"distributed.scheduler.allowed-failures": batch.RETRIES})}
+    thr, share, per_cpu, per_run, other, idle = ({k: [] for k in setups} for _ in range(6))
+    ceil, ceil_run = [], []
+    with ProcessPoolExecutor(2) as pool:
         seed = 1
+        [f.result() for f in [pool.submit(plain_run, str(ssp), 0.0) for _ in range(4)]]  # load in both
         for _ in range(repeat):
-            ceil.append(ceiling(pool))
-            for n, cluster in clusters.items():
-                seeds = range(seed, seed + n * runs)
+            ceil.append(ceiling(pool, spin))
+            ceil_run.append(ceiling(pool, plain_run, str(ssp), stop_time))
+            order = list(setups) if len(ceil) % 2 else list(setups)[::-1]  # drift cancels over two rounds
+            for k in order:
+                n, config = setups[k]
+                with batch.local_cluster(n, config) as cluster, Client(cluster) as c:
+                    c.run(preload, batch.plan(ssp, stop_time=stop_time)[0])
+                    idle[k].append(idle_cpu(c, 3.0))
+                    wall, cpu, rest, table = timed_batch(ssp, c, range(seed, seed + n * runs), stop_time)
                 seed += n * runs
-                wall, cpu, table = timed_batch(ssp, cluster.scheduler_address, seeds, stop_time)
-                thr[n].append(n * runs * stop_time / wall)
-                share[n].append(cpu / (wall * n))
-                per_cpu[n].append(n * runs * stop_time / cpu)
-                per_run[n] += table["wall_s"].tolist()
-            print(f"    pair {len(thr[1])}: {thr[1][-1]:.1f} / {thr[2][-1]:.1f} simulated s per wall s, "
-                  f"efficiency {100 * thr[2][-1] / (2 * thr[1][-1]):.0f} % (machine ceiling {ceil[-1]:.0f} %); "
-                  f"{load()}")
-    eff = [100 * b / (2 * a) for a, b in zip(thr[1], thr[2])]
-    eff_cpu = [100 * b / a for a, b in zip(per_cpu[1], per_cpu[2])]
-    for n in (1, 2):
-        print(f"  {n} worker{'s' if n > 1 else ' '}: {spread(thr[n])} simulated s / wall s; "
-              f"one run {spread(per_run[n])} s; CPU per worker per wall s {spread(share[n], '{:.2f}')}; "
-              f"{spread(per_cpu[n])} simulated s / worker CPU s")
+                thr[k].append(n * runs * stop_time / wall)
+                share[k].append(cpu / (wall * n))
+                per_cpu[k].append(n * runs * stop_time / cpu)
+                per_run[k] += table["wall_s"].tolist()
+                other[k].append(100 * rest / wall)
+            print(f"    round {len(ceil)} ({', '.join(order)} workers): "
+                  + " / ".join(f"{thr[k][-1]:.1f}" for k in setups) + " simulated s per wall s"
+                  f", efficiency {100 * thr['2'][-1] / (2 * thr['1'][-1]):.0f} % (machine ceiling "
+                  f"{ceil[-1]:.0f} %, plain processes {ceil_run[-1]:.0f} %); {load()}")
+    eff = [100 * b / (2 * a) for a, b in zip(thr["1"], thr["2"])]
+    eff_cpu = [100 * b / a for a, b in zip(per_cpu["1"], per_cpu["2"])]
+    for k, (n, config) in setups.items():
+        label = f"{n} worker{'s' if n > 1 else ' '}" + (", Dask's defaults" if config else "")
+        print(f"  {label}: {spread(thr[k])} simulated s / wall s; one run {spread(per_run[k])} s; CPU per worker "
+              f"per wall s {spread(share[k], '{:.2f}')}; {spread(per_cpu[k])} simulated s / worker CPU s; "
+              f"every thread but the runs' {spread(other[k], '{:.1f}')} % of a core; idle (3 s before the "
+              f"batch) {spread(idle[k], '{:.1f}')} % of a core")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
+    print(f"  2 workers, CLUSTER_CONFIG / Dask's defaults: "
+          f"{spread([a / b for a, b in zip(thr['2'], thr['2 dask'])], '{:.3f}')} × the throughput")
     print(f"  the machine's ceiling (a plain CPU-bound Python loop, 1 process alone / 2 at once): "
           f"{spread(ceil, '{:.0f}')} %; the batch's efficiency / the ceiling: "
           f"{spread([100 * e / c for e, c in zip(eff, ceil)], '{:.0f}')} %")
+    print(f"  plain processes (one {stop_time:g} s run of the same loaded system, 1 process alone / 2 at once, "
+          f"no Dask): {spread(ceil_run, '{:.0f}')} %; the batch's efficiency / theirs: "
+          f"{spread([100 * e / c for e, c in zip(eff, ceil_run)], '{:.0f}')} %")
 
 
 def monte_carlo(ssp: Path, stop_time: float, n: int, budget: float | None, chunk: int = 50) -> None:

@@ -248,18 +248,31 @@ def default_workers() -> int:
 RETRIES = 1  # times the scheduler of our LocalCluster reruns a run whose worker died under it
 
 
+# Dask settings of our LocalCluster: each periodic callback wakes a process's event loop, which in a
+# worker takes the GIL from the run (measured with psutil's per-thread CPU, 2 workers on 2 cores:
+# everything but the two run threads used 8-10 % of a core with Dask's defaults, 3 % with these)
+CLUSTER_CONFIG = {
+    "distributed.scheduler.allowed-failures": RETRIES,
+    "distributed.worker.profile.enabled": False,  # the statistical profiler: a stack sample every 10 ms
+    "distributed.admin.tick.interval": "1s",  # the event-loop health check, every 20 ms by default
+    "distributed.admin.system-monitor.interval": "5s",  # CPU/memory/IO samples, every 500 ms
+    "distributed.worker.memory.monitor-interval": "1s",  # the nanny's RSS check, every 100 ms
+    "distributed.scheduler.work-stealing": False,  # one run per thread in flight: nothing to steal
+}
+
+
 @contextlib.contextmanager
-def local_cluster(workers: int | None = None):
+def local_cluster(workers: int | None = None, config: dict | None = None):
     """The LocalCluster ``run`` starts: ``workers`` single-threaded worker processes (default: one per
     core) under nannies that restart a worker that dies; a run whose worker died under it is retried
-    RETRIES times, then it fails with KilledWorker. The workers' statistical profiler (a stack sample of
-    every thread each 10 ms, holding the GIL the runs need) is off."""
+    RETRIES times, then it fails with KilledWorker. CLUSTER_CONFIG: no statistical profiler (the
+    dashboard's Profile tab stays empty) and fewer wake-ups of the event loops (its CPU and memory
+    plots sampled every 5 s); ``config`` instead of CLUSTER_CONFIG (e.g. to measure Dask's defaults)."""
     import dask
     from dask.distributed import LocalCluster
 
     # dashboard_address ":0": the scheduler's HTTP server on a free port (8787 may be another cluster's)
-    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES,
-                          "distributed.worker.profile.enabled": False}), \
+    with dask.config.set(CLUSTER_CONFIG if config is None else config), \
             LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
         yield cluster

@@ -151,7 +151,7 @@ def _checkout(scenario) -> System:
             if s.key == key:
                 _idle.remove(s)
                 return s
-    return System(ssp)
+    return System(ssp, key=key)
 
 
 def _checkin(s: System) -> None:
@@ -214,9 +214,10 @@ class System:
     co-simulates it any number of times, each run on freshly instantiated FMUs (what the module's
     ``simulate`` does per call). ``close()`` (or ``with``) frees the libraries and the files."""
 
-    def __init__(self, scenario: str | os.PathLike = experiments.DEFAULT):
+    def __init__(self, scenario: str | os.PathLike = experiments.DEFAULT, key: tuple | None = None):
+        """``key``: the .ssp's ``_key``, if the caller has just computed it."""
         self.ssp = resolve_scenario(scenario)
-        self.key = _key(self.ssp)
+        self.key = key or _key(self.ssp)
         work = tempfile.mkdtemp(prefix="gyroalign-")
         self._remove = weakref.finalize(self, _remove, work, os.getpid())  # at close, collection or exit
         self.instances = []

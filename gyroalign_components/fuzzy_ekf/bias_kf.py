@@ -66,8 +66,7 @@ class BiasKF:
         self.m0_2 = motion_threshold**2
         self.R_rate = np.asarray(rate_var, dtype=float)
         self.mu = dt / motion_time  # the motion's low pass, per step
-        self.ms = 0.0  # low-passed |ω|²
-        self.ms_i = np.zeros(3)  # low-passed ω_i²
+        self.ms_i = np.zeros(3)  # low-passed ω_i² (their sum: the low-passed |ω|²)
         self.noise_ms_i = np.asarray(q_att, dtype=float) / dt**2  # their parts from the ARW: N_i²/T
         self.noise_ms = float(np.sum(self.noise_ms_i))  # Σ N²/T
         self.R = np.diag(self.R0)
@@ -87,7 +86,6 @@ class BiasKF:
         self.da_dot_T = F[:3] - self.H0a
         x[:3] += self.a_dot_T
         self.ms_i += self.mu * (w * w - self.ms_i)
-        self.ms += self.mu * (w @ w - self.ms)
         x[6:] *= self.rho
         self.P = F @ self.P @ F.T + self.Q
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
@@ -99,7 +97,7 @@ class BiasKF:
         H = self.H0 + self.lead_T[:, None] * self.da_dot_T
         y = np.array([wrap(v) for v in z - self.H0 @ x - self.lead_T * self.a_dot_T])
         HPH = H @ P @ H.T
-        m2 = max(self.ms - self.noise_ms, 0.0)
+        m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
         R = self.R_rest + (self.R0 - self.R_rest) * (m2 / (m2 + self.m0_2))
         R = R + self.R_rate * np.maximum(self.ms_i - self.noise_ms_i, 0.0)
         if self.lam is not None:
