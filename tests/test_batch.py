@@ -87,6 +87,20 @@ class KillWhileRunning(WorkerPlugin):
             threading.Timer(self.delay, os.kill, (os.getpid(), signal.SIGKILL)).start()
 
 
+def _config(names):
+    import dask
+
+    return {k: dask.config.get(k) for k in names}
+
+
+def test_our_local_cluster_runs_its_scheduler_and_workers_with_cluster_config():
+    """The nannies pass CLUSTER_CONFIG on to the worker processes they spawn (and the scheduler has it)."""
+    with batch.local_cluster(1) as cluster, Client(cluster) as c:
+        workers = c.run(_config, list(batch.CLUSTER_CONFIG))
+        scheduler = c.run_on_scheduler(_config, list(batch.CLUSTER_CONFIG))
+    assert list(workers.values()) == [batch.CLUSTER_CONFIG] and scheduler == batch.CLUSTER_CONFIG
+
+
 def test_a_worker_killed_mid_run_fails_that_run_only_and_a_rerun_completes_it(pitch, tmp_path):
     """The victim, a 60 s run (≈2.5 s of work), has its worker killed 0.5 s into it on every attempt
     (the first and the one retry): it is recorded as a worker crash; the short runs in flight around
