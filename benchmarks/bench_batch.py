@@ -51,17 +51,24 @@ MC_SECTION = "## Monte Carlo (benchmarks/bench_batch.py --monte-carlo N)"
 _STAT = [None]  # the last /proc/stat CPU counters read by load()
 
 
-def load() -> str:
-    """The load average, and the share of CPU time the hypervisor stole since the last call (/proc/stat)."""
-    text = "load average " + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1 / 5 / 15 min)"
+def steal() -> float | None:
+    """The share of CPU time (%) the hypervisor stole since the last call (/proc/stat; None the first time)."""
     try:
         now = [int(x) for x in open("/proc/stat").readline().split()[1:]]
     except (OSError, ValueError):
-        return text
+        return None
     last, _STAT[0] = _STAT[0], now
-    if last is not None and len(now) > 7 and sum(now) > sum(last):
-        text += f", steal {100 * (now[7] - last[7]) / (sum(now) - sum(last)):.0f} % since the last line"
-    return text
+    if last is None or len(now) <= 7 or sum(now) <= sum(last):
+        return None
+    return 100 * (now[7] - last[7]) / (sum(now) - sum(last))
+
+
+def load(short: bool = False) -> str:
+    """The load average (1 / 5 / 15 min) and the steal since the last call; ``short``: ``a / b / c, steal s %``."""
+    avg, st = " / ".join(f"{x:.2f}" for x in os.getloadavg()), steal()
+    if short:
+        return avg + ("" if st is None else f", steal {st:.0f} %")
+    return f"load average {avg} (1 / 5 / 15 min)" + ("" if st is None else f", steal {st:.0f} % since the last line")
 
 
 def spread(xs, fmt="{:.3g}") -> str:

@@ -144,11 +144,6 @@ def fmi_floor(sim: master.System) -> dict:
             "call": per_call_us(lambda: stepping.MEMMOVE(a, a + 8, 8))}
 
 
-def short_load() -> str:
-    """``a / b / c, steal s %``: the load average and the hypervisor's share of the CPU time since the last call."""
-    return load().removeprefix("load average ").replace(" (1 / 5 / 15 min)", "").replace(" since the last line", "")
-
-
 def new_system(ssp: Path) -> None:
     """A new master.System (read .ssp, unpack, load), one run to stop time 0, closed (files removed)."""
     with master.System(ssp) as s:
@@ -318,7 +313,7 @@ def main(argv=None) -> int:
     params = experiments.get(EXPERIMENT).params
     rec = chain.run_chain(params, T)
     u = {name: chain.chain_inputs(rec, name)[:-1] for name in system.COMPONENTS}
-    loads, rounds, hours = [short_load()], [], []
+    loads, rounds, hours = [bench_batch.load(short=True)], [], []
     with tempfile.TemporaryDirectory() as tmp:
         ssp = build.build_system(Path(tmp)) / f"{EXPERIMENT}.ssp"  # the FMUs of these sources
         with master.System(ssp) as sim:
@@ -327,7 +322,7 @@ def main(argv=None) -> int:
                 rounds.append(one_round(ssp, sim, params, T, u, Path(tmp) / "fmus", i == 0))
                 if i < args.hour_rounds:
                     hours.append(hour_run(ssp, args.hour))
-                loads.append(short_load())
+                loads.append(bench_batch.load(short=True))
                 print(f"round {i + 1}/{args.rounds}: co-simulation {rounds[-1]['gs']:.2f} s, chain "
                       f"{rounds[-1]['chain']:.2f} s; load average {loads[-1]}", file=sys.stderr)
     text = report(rounds, hours, T, loads, args)
