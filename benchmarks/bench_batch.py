@@ -21,9 +21,10 @@
   section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
   and projects the wall time of all N.
 
-The load average is printed before and after each part (a shared machine). ``--write FILE`` puts the
-output into FILE's "## Batch simulations" section, a Monte Carlo's into "## Monte Carlo …" (other
-sections untouched).
+The load average is printed before and after each part (a shared machine), and at the start and the end
+a plain Python loop's wall time (this VM's speed moves by 1.5× and more over minutes, with no steal).
+``--write FILE`` puts the output into FILE's "## Batch simulations" section, a Monte Carlo's into
+"## Monte Carlo …" (other sections untouched).
 
     python benchmarks/bench_batch.py [--stop-time 60] [--runs 3] [--repeat 3] [--monte-carlo 1000 [--budget MIN]]
                                      [--write results/benchmarks.md]
@@ -160,6 +161,11 @@ def spin(n: int = 10_000_000) -> float:
 _PLAIN: dict = {}  # .ssp -> this process's loaded master.System (plain_run)
 
 
+def speed() -> str:
+    """The machine's speed now, to compare runs made at other times: a plain Python loop's wall time."""
+    return f"a 10M-iteration Python loop {spin():.2f} s"
+
+
 def plain_run(ssp: str, stop_time: float) -> float:
     """Wall s of one run of ``ssp``'s system in this plain process (loaded the first time, not timed)."""
     s = _PLAIN.get(ssp) or _PLAIN.setdefault(ssp, master.System(ssp))
@@ -287,14 +293,15 @@ def main(argv=None) -> int:
     buf = io.StringIO()
     with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(Tee(sys.stdout, buf)):
         ssp = build.build_system(Path(tmp)) / "pitch_sin.ssp"
-        print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, {load()}")
+        print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, {load()}; "
+              f"{speed()}")
         if args.monte_carlo:
             monte_carlo(ssp, args.stop_time, args.monte_carlo, args.budget and 60 * args.budget)
         else:
             overhead(ssp, args.stop_time, 2 * args.repeat)
             print(f"  {load()}")
             throughput(ssp, args.stop_time, args.runs, args.repeat)
-        print(f"end: {load()}")
+        print(f"end: {load()}; {speed()}")
     if args.write:
         write_section(args.write, buf.getvalue(), MC_SECTION if args.monte_carlo else SECTION)
     return 0
