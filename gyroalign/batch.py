@@ -33,6 +33,7 @@ import itertools
 import json
 import logging
 import os
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,6 +70,7 @@ class Run:
     values: tuple
     guids: tuple  # ((component, FMU GUID), …) of the system planned on
     key: str
+    ssp: str  # the experiment's .ssp, resolved where the batch was planned (workers may run elsewhere)
 
     def row(self) -> dict:
         """The run's identity columns."""
@@ -83,9 +85,9 @@ def run_key(experiment: str, values: dict, stop_time, master_name: str, guids: d
     return hashlib.sha256(json.dumps(doc).encode()).hexdigest()[:16]
 
 
-def expand(names, known: list[str]) -> dict:
+def expand(names, known: list[str], what: str = "parameter") -> dict:
     """Given name -> the scalar SSP names it sets (``name[*]``: every element); BatchError naming
-    the close known names for an unknown one."""
+    the close known names for an unknown one (``what``: the kind of name, for the message)."""
     out = {}
     for name in names:
         if name.endswith("[*]"):
@@ -96,7 +98,7 @@ def expand(names, known: list[str]) -> dict:
             hint = ssp_system.suggest(name.removesuffix("[*]"), known)
             if name.removesuffix("[*]") + "[1]" in known:
                 hint += f" (or {name}[*] for every element)"
-            raise BatchError(f"unknown parameter {name!r}{hint}")
+            raise BatchError(f"unknown {what} {name!r}{hint}")
     return out
 
 
@@ -135,10 +137,14 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
     if not pts:
         raise BatchError("nothing to run: a grid list is empty")
     seed_list = [None] if seeds is None else [_seed_triple(s) for s in seeds]
+    if not seed_list:
+        raise BatchError("nothing to run: no seeds")
+    if stop_time is not None and not stop_time > 0:
+        raise BatchError(f"stop_time={stop_time!r}: must be > 0")
     runs = []
     for exp in map(str, exps):
         with master.System(exp) as s:
-            known, guids = s.parameter_names(), s.guids
+            known, guids, ssp = s.parameter_names(), s.guids, str(s.ssp.resolve())
         names = expand(pts[0], known)
         scalars = [n for ns in names.values() for n in ns] + (list(SEEDS) if seeds is not None else [])
         twice = sorted({n for n in scalars if scalars.count(n) > 1})
@@ -150,7 +156,7 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
                 values.update(zip(SEEDS, sd or ()))
                 key = run_key(exp, values, stop_time, master_name, guids)
                 runs.append(Run(exp, tuple(pt.items()), sd, stop_time, master_name, tuple(values.items()),
-                                tuple(sorted(guids.items())), key))
+                                tuple(sorted(guids.items())), key, ssp))
     seen = set()
     for r in runs:
         if r.key in seen:
@@ -179,29 +185,31 @@ def parse_set(text: str) -> tuple[str, str]:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``1-20``, ``1,3,5``, ``1-3,7`` -> the seeds."""
+    """``1-20``, ``1,3,5``, ``1-3,7`` -> the seeds (each range from low to high)."""
     out = []
     for part in text.split(","):
-        lo, dash, hi = part.strip().partition("-")
-        try:
-            out += list(range(int(lo), int(hi) + 1)) if dash else [int(lo)]
-        except ValueError:
-            raise BatchError(f"--seeds {text!r}: expected integers and ranges such as 1-20,25") from None
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m:
+            raise BatchError(f"--seeds {text!r}: expected integers ≥ 0 and ranges such as 1-20,25")
+        lo, hi = int(m[1]), int(m[2] or m[1])
+        if hi < lo:
+            raise BatchError(f"--seeds {text!r}: the range {part.strip()} runs backwards (write {hi}-{lo})")
+        out += range(lo, hi + 1)
     return out
 
 
 # ---- one run, on a worker ------------------------------------------------------------------------
 
-_SYSTEMS: dict = {}  # scenario -> master.System: this process's loaded systems, kept across runs
+_SYSTEMS: dict = {}  # .ssp path -> master.System: this process's loaded systems, kept across runs
 
 
 def _system(run: Run) -> master.System:
     """This process's loaded system of ``run``'s scenario, reloaded if its FMUs changed since."""
-    s = _SYSTEMS.get(run.experiment)
+    s = _SYSTEMS.get(run.ssp)
     if s is None or tuple(sorted(s.guids.items())) != run.guids:
         if s is not None:
             s.close()
-        s = _SYSTEMS[run.experiment] = master.System(run.experiment)
+        s = _SYSTEMS[run.ssp] = master.System(run.ssp)
         if tuple(sorted(s.guids.items())) != run.guids:
             raise master.SimulationError("the FMUs changed since the batch was planned (rebuilt?): plan it again")
     return s
@@ -278,16 +286,32 @@ def local_cluster(workers: int | None = None, config: dict | None = None):
         yield cluster
 
 
+WORKER_WAIT = 30.0  # s to wait for a worker on a scheduler that has none
+
+
 @contextlib.contextmanager
 def client(workers: int | None = None, scheduler: str | None = None):
-    """A dask.distributed Client: of the scheduler at ``scheduler``, or of ``local_cluster(workers)``."""
+    """A dask.distributed Client: of the scheduler at ``scheduler`` (BatchError if it cannot be reached,
+    or has no worker within WORKER_WAIT s), or of ``local_cluster(workers)``."""
     from dask.distributed import Client
 
-    if scheduler:
-        with Client(scheduler) as c:
+    if workers is not None and not (isinstance(workers, (int, np.integer)) and workers >= 1):
+        raise BatchError(f"workers={workers!r}: must be an integer ≥ 1")
+    if not scheduler:
+        with local_cluster(workers) as cluster, Client(cluster) as c:
             yield c
         return
-    with local_cluster(workers) as cluster, Client(cluster) as c:
+    try:
+        c = Client(scheduler)
+    except (OSError, ValueError, TypeError) as e:  # nothing listens, a timeout, a malformed address
+        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None
+    with c:
+        if not c.nthreads():
+            try:
+                c.wait_for_workers(1, timeout=WORKER_WAIT)
+            except TimeoutError:
+                raise BatchError(f"the Dask scheduler at {scheduler!r} has no workers "
+                                 f"(waited {WORKER_WAIT:g} s)") from None
         yield c
 
 
@@ -348,71 +372,113 @@ def _json(v):
     return v.item() if isinstance(v, np.generic) else str(v)
 
 
+def _output_folder(out: Path) -> None:
+    """Create ``out`` (and its parents); BatchError naming the path if that cannot be done."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise BatchError(f"output folder {str(out)!r}: a file of that name exists") from None
+    except OSError as e:
+        raise BatchError(f"output folder {str(out)!r}: {e.strerror or e}") from None
+
+
+def check_signals(runs: list[Run], signals: list[str]) -> list[str]:
+    """The scalar connector names ``signals`` ask for (``name[*]``: every element), BatchError with
+    the close names for one that the runs' systems do not have."""
+    names = {}
+    for ssp in dict.fromkeys(r.ssp for r in runs):
+        with master.System(ssp) as s:
+            names.update(expand(signals, s.connector_names(), "signal"))
+    return list(dict.fromkeys(n for ns in names.values() for n in ns))
+
+
+def _uniform(table: pd.DataFrame, columns) -> None:
+    """Columns holding values of several types (a swept number list with a text value in it) as text,
+    so that the table can be written as Parquet; missing values stay missing."""
+    for c in columns:
+        kinds = {type(v) for v in table[c] if v is not None and not (isinstance(v, float) and np.isnan(v))}
+        if len(kinds) > 1:
+            table[c] = [v if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in table[c]]
+
+
 def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str] | None = None,
         workers: int | None = None, scheduler: str | None = None, show_progress: bool | None = None) -> pd.DataFrame:
     """Co-simulate ``runs`` on Dask (see the module doc); the table, one row per run in ``runs``' order.
-    ``out``: the folder for the journal (resume), the table, the summary plot and the signal files."""
+    ``out``: the folder for the journal (resume), the table, the summary plot and the signal files,
+    created once the cluster is reached. BatchError (nothing run, nothing written) for an output path
+    that is a file, a signal no system has, or a cluster that cannot be reached."""
     out = Path(out) if out is not None else None
     if signals and out is None:
         raise BatchError("signals need an output folder")
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    if out is not None and out.exists() and not out.is_dir():
+        raise BatchError(f"output folder {str(out)!r}: a file of that name exists")
+    signals = check_signals(runs, signals) if signals else None
     done = {k: row for k, row in (read_journal(out) if out else {}).items() if row.get("status") == "ok"}
     todo = [r for r in runs if r.key not in done]
     rows = dict(done)
     if todo:
-        signal_dir = str(out / SIGNALS) if signals else None
-        if signal_dir:
-            os.makedirs(signal_dir, exist_ok=True)
-            _clear_partial_signals(signal_dir, todo)
-        from dask.distributed import as_completed
-
-        with client(workers, scheduler) as c, (_journal(out) if out else contextlib.nullcontext()) as journal:
-            # one run per worker thread in flight, the next submitted as one finishes: dask counts a dying
-            # worker against every run it holds, so queued runs would share the blame of a crash
-            waiting, futures, done_futures, lost = iter(todo), {}, as_completed(), []
-
-            def top_up():
-                if lost:
-                    return
-                try:
-                    free = _slots(c) - len(futures)
-                except Exception as e:  # the scheduler went away: the runs not yet submitted fail with it
-                    lost.append(e)
-                    return
-                for r in itertools.islice(waiting, max(0, free)):
-                    fut = c.submit(execute, r, signals, signal_dir, key=task_key(r))
-                    futures[fut] = r
-                    done_futures.add(fut)
-
-            def record(row):
-                rows[row["key"]] = row
-                if journal:
-                    journal.write(json.dumps(row, default=_json) + "\n")
-                    journal.flush()
-
-            top_up()
-            for fut in progress.bar(done_futures, total=len(todo), desc="runs", enabled=show_progress):
-                r = futures.pop(fut)
-                try:
-                    row = fut.result()
-                except Exception as e:  # the worker died under it (KilledWorker) or the cluster went away
-                    row = failure(r, e)
-                fut.release()
-                top_up()
-                record(row)
-            if lost:
-                for r in waiting:
-                    record(failure(r, lost[0]))
+        with client(workers, scheduler) as c:
+            signal_dir = str(out / SIGNALS) if signals else None
+            if out is not None:
+                _output_folder(out)
+            if signal_dir:
+                os.makedirs(signal_dir, exist_ok=True)
+                _clear_partial_signals(signal_dir, todo)
+            with _journal(out) if out else contextlib.nullcontext() as journal:
+                _run_all(c, todo, signals, signal_dir, journal, rows, show_progress)
     table = pd.DataFrame([rows[r.key] for r in runs], columns=_columns(runs))
     table[[*SEEDS, "pid"]] = table[[*SEEDS, "pid"]].astype("Int64")  # missing (own seeds, crashed worker): empty
+    _uniform(table, swept_names(runs))
     if out is not None:
+        _output_folder(out)
         atomic_write(out / TABLE_CSV, table.to_csv(index=False))
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)
         atomic_write(out / TABLE_PARQUET, buf.getvalue())
         atomic_write(out / SUMMARY, summary_plot(table, swept_names(runs)))
     return table
+
+
+def _run_all(c, todo: list[Run], signals, signal_dir, journal, rows: dict, show_progress) -> None:
+    """Submit ``todo`` to client ``c``, one run per worker thread in flight, the next as one finishes
+    (dask counts a dying worker against every run it holds, so queued runs would share the blame of
+    a crash); each row into ``rows`` and the journal as it arrives."""
+    from dask.distributed import as_completed
+
+    waiting, futures, done_futures, lost = iter(todo), {}, as_completed(), []
+
+    def top_up():
+        if lost:
+            return
+        try:
+            free = _slots(c) - len(futures)
+        except Exception as e:  # the scheduler went away: the runs not yet submitted fail with it
+            lost.append(e)
+            return
+        for r in itertools.islice(waiting, max(0, free)):
+            fut = c.submit(execute, r, signals, signal_dir, key=task_key(r))
+            futures[fut] = r
+            done_futures.add(fut)
+
+    def record(row):
+        rows[row["key"]] = row
+        if journal:
+            journal.write(json.dumps(row, default=_json) + "\n")
+            journal.flush()
+
+    top_up()
+    for fut in progress.bar(done_futures, total=len(todo), desc="runs", enabled=show_progress):
+        r = futures.pop(fut)
+        try:
+            row = fut.result()
+        except Exception as e:  # the worker died under it (KilledWorker) or the cluster went away
+            row = failure(r, e)
+        fut.release()
+        top_up()
+        record(row)
+    if lost:
+        for r in waiting:
+            record(failure(r, lost[0]))
 
 
 def swept_names(runs: list[Run]) -> list[str]:

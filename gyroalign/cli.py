@@ -117,7 +117,7 @@ def cmd_sweep(sub) -> None:
                                    "(default: the experiment's own)")
     p.add_argument("--stop-time", type=float, help="s (default: the experiment's)")
     p.add_argument("--master", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    p.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--workers", type=int, help="worker processes of the local cluster, ≥ 1 (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="use this Dask scheduler instead of a local cluster")
     p.add_argument("--signals", nargs="+", metavar="NAME", help="also write these signals per run "
                                                                  "(signals/<key>.parquet)")
@@ -138,10 +138,22 @@ def cmd_sweep(sub) -> None:
         except (master.SimulationError, batch.BatchError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        recorded = batch.read_journal(args.output)
+        recorded = batch.read_journal(args.output) if args.output.is_dir() else {}
         done = sum(recorded.get(r.key, {}).get("status") == "ok" for r in runs)
         print(f"{len(runs)} runs, {done} of them done already in {args.output}")
-        table = batch.run(runs, args.output, args.signals, args.workers, args.scheduler)
+        others = len(set(recorded) - {r.key for r in runs})
+        if others:
+            print(f"note: {args.output}/runs.jsonl also holds {others} runs of another batch: it keeps them, "
+                  f"runs.csv and runs.parquet will hold this batch's {len(runs)}", file=sys.stderr)
+        try:
+            table = batch.run(runs, args.output, args.signals, args.workers, args.scheduler)
+        except batch.BatchError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"\ninterrupted: the runs finished so far are in {args.output}/runs.jsonl; the same command "
+                  "again runs only the others", file=sys.stderr)
+            return 130
         failed = table[table["status"] != "ok"]
         for _, row in failed.head(5).iterrows():
             print(f"failed: {row['key']}: {row['error']}", file=sys.stderr)

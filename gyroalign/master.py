@@ -249,6 +249,10 @@ class System:
         """component -> its FMU's GUID."""
         return {i.name: i.md.guid for i in self.instances}
 
+    def connector_names(self) -> list[str]:
+        """Every name ``simulate(record=…)`` accepts: ``component.connector``."""
+        return [f"{i.name}.{n}" for i in self.instances for n in i.ports]
+
     def parameter_names(self) -> list[str]:
         """Every name ``simulate(parameters=…)`` accepts: ``component.variable`` (parameters and inputs)."""
         return [f"{i.name}.{v.name}" for i in self.instances for v in i.md.modelVariables

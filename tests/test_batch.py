@@ -48,13 +48,16 @@ def test_a_two_worker_batch_equals_serial_runs_bit_for_bit(pitch, tmp_path):
     assert pd.read_csv(tmp_path / "runs.csv")[SCORES].equals(table[SCORES])  # repr'd floats read back exactly
 
 
-def test_a_failed_run_is_recorded_and_the_others_finish(pitch, scheduler):
+def test_a_failed_run_is_recorded_and_the_others_finish(pitch, scheduler, tmp_path):
     runs = batch.plan(pitch, grid={"gyro.adc_bits": [16, "sixteen"]}, seeds=[1, 2], stop_time=T)
-    table = batch.run(runs, scheduler=scheduler)
+    table = batch.run(runs, tmp_path, scheduler=scheduler)
     assert list(table["status"]) == ["ok", "ok", "error", "error"]
     assert table["error"].iloc[2].startswith("SimulationError: gyro: initialisation failed")
     assert "gyro.adc_bits='sixteen'" in table["error"].iloc[3]
     assert table[SCORES].iloc[:2].notna().all().all() and table[SCORES].iloc[2:].isna().all().all()
+    # a number list with a text value in it: the column as text, so that the Parquet table is written too
+    assert list(pd.read_parquet(tmp_path / "runs.parquet")["gyro.adc_bits"]) == ["16", "16", "sixteen", "sixteen"]
+    assert (tmp_path / "summary.png").is_file()
 
 
 def test_a_rerun_after_an_interruption_computes_only_the_missing_runs(pitch, scheduler, tmp_path):
@@ -184,7 +187,11 @@ def test_grids_cross_lists_zip_and_seeds_expand():
     assert len(batch.points({"c": [7, 8]}, {"a": [1, 2], "b": [4, 5]})) == 4
     with pytest.raises(batch.BatchError, match=re.escape("unequal length: a (2), b (3)")):
         batch.points(zipped={"a": [1, 2], "b": [4, 5, 6]})
-    assert batch.parse_seeds("1-3,7") == [1, 2, 3, 7]
+    assert batch.parse_seeds("1-3,7") == [1, 2, 3, 7] == batch.parse_seeds(" 1 - 3 , 7")
+    for typo, says in (("5-1", "runs backwards (write 1-5)"), ("1--3", "expected integers"),
+                       ("1_20", "expected integers"), ("-3", "expected integers"), ("1,,3", "expected integers")):
+        with pytest.raises(batch.BatchError, match=re.escape(says)):
+            batch.parse_seeds(typo)
     assert [batch.parse_value(v) for v in ("3", "0.01", "ratio")] == [3, 0.01, "ratio"]
 
 
@@ -202,3 +209,50 @@ def test_unknown_names_suggest_the_close_ones(pitch, tmp_path, capsys):
     assert cli.main(["simulate", str(pitch), "--set", "gyro.bias=0", "-o", str(tmp_path / "r.csv")]) == 2
     assert list(tmp_path.iterdir()) == []
     assert capsys.readouterr().err.count(elements) == 2
+
+
+def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, monkeypatch):
+    """Refused before any run, and no output folder left behind: an output path that is a file or
+    cannot be made, a signal no system has, a bad worker count, a scheduler that is not there or has
+    no workers; refused at planning: no seeds, a stop time ≤ 0."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    runs = batch.plan(pitch, seeds=[1], stop_time=T)
+    assert os.path.isabs(runs[0].ssp) and os.path.isfile(runs[0].ssp)  # resolved here, not on a worker
+    out = tmp_path / "out"
+    (tmp_path / "a.csv").write_text("x")
+    for kwargs, says in (
+            ({"out": tmp_path / "a.csv"}, "a file of that name exists"),
+            ({"out": out, "signals": ["fuzzy_ekf.att_estt[2]"]}, "unknown signal 'fuzzy_ekf.att_estt[2]'; did you "
+                                                                 "mean fuzzy_ekf.att_est[2]"),
+            ({"out": out, "signals": ["platform.att_true"]}, "(or platform.att_true[*] for every element)"),
+            ({"out": out, "workers": -1}, "workers=-1: must be an integer ≥ 1"),
+            ({"out": out, "workers": 0}, "workers=0: must be an integer ≥ 1"),
+            ({"out": out, "scheduler": "notanaddress"}, "cannot connect to the Dask scheduler at 'notanaddress'"),
+            ({"out": out, "scheduler": "tcp://127.0.0.1:9"}, "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:9'")):
+        with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), \
+                pytest.raises(batch.BatchError, match=re.escape(says)):
+            batch.run(runs, **kwargs)
+        assert not out.exists()
+    monkeypatch.setattr(batch, "WORKER_WAIT", 1.0)
+    with LocalCluster(n_workers=0, dashboard_address=":0") as empty, \
+            pytest.raises(batch.BatchError, match="has no workers \\(waited 1 s\\)"):
+        batch.run(runs, out, scheduler=empty.scheduler_address)
+    assert not out.exists()
+    # the signals of a vector by [*]: every element, checked before any run
+    assert batch.check_signals(runs, ["platform.att_true[*]"]) == [f"platform.att_true[{i}]" for i in (1, 2, 3)]
+    with pytest.raises(batch.BatchError, match="nothing to run: no seeds"):
+        batch.plan(pitch, seeds=[])
+    with pytest.raises(batch.BatchError, match=re.escape("stop_time=-2.0: must be > 0")):
+        batch.plan(pitch, seeds=[1], stop_time=-2.0)
+
+
+def test_an_interrupted_sweep_says_how_to_resume_without_a_traceback(pitch, tmp_path, monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(batch, "run", interrupted)
+    assert cli.main(["sweep", str(pitch), "--set", "gyro.arw[1]=0.001,0.002", "--seeds", "1", "-o",
+                     str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: the runs finished so far are in" in err and "Traceback" not in err
