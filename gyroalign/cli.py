@@ -83,6 +83,12 @@ def cmd_simulate(sub) -> None:
             return 2
         print(f"streamed -> {out}" if r is None else f"{len(r) - 1} steps, {len(r.dtype.names) - 1} signals -> {out}")
         if args.print_score:
+            from . import scoring
+
+            k = scoring.start_index(r)
+            if len(r) - k < 2:
+                print(f"note: {len(r) - k} sample(s) from the rise of motion_profile.running at t = {r['time'][k]:g} s "
+                      "to the end: the scores below say nothing; give a longer --stop-time", file=sys.stderr)
             print(score_table(batch.score_row(r)))
         return 0
 

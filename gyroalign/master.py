@@ -296,7 +296,7 @@ class System:
                 try:
                     _instantiate(inst, values[inst.name], stop_time)
                 except Exception as e:  # fmpy's FMICallException: the FMU logged why
-                    raise SimulationError(f"{inst.name}: initialisation failed: {e} {' '.join(inst.log)}") from None
+                    raise SimulationError(" ".join([f"{inst.name}: initialisation failed: {e}", *inst.log])) from None
             return stepping.run(instances, plan, int(round(stop_time / dt)), dt, master,
                                 progress, time_grid, sink=sink)
         finally:
