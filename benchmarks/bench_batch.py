@@ -5,7 +5,8 @@
   first (on the System the first left idle) and a warm one (a loaded master.System: instantiate and
   initialise only — what a batch worker pays per run), stop time 0;
 - throughput (simulated s per wall s) of batches of 60 s runs on a LocalCluster of 1 and of 2
-  workers (batch.CLUSTER_CONFIG) and of 2 workers with Dask's default settings, in alternating order, each
+  workers (batch.CLUSTER_CONFIG), of 2 with Dask's default settings and of 2 with the defaults but the
+  statistical profiler (last session's), in alternating order, each
   cluster started for its batch and the only one alive (an idle cluster's event loops take CPU too),
   its workers' systems loaded first; the parallel efficiency thr(2) / (2 thr(1)) of each round; the
   CPU every thread but the runs' used during the batch and in 3 idle seconds before it (the client,
@@ -14,8 +15,8 @@
   simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; and
   before each round the machine's own ceilings: one plain CPU-bound Python loop alone against two at
   once (two vCPUs that share a physical core, its caches or its clock slow each other down), and one
-  run of the same loaded system in a plain process alone against two at once (no Dask: what any
-  engine could reach with this workload on this machine);
+  run as a worker executes it (``batch.execute``) in a plain process alone against two at once (no
+  Dask: what any engine could reach with this workload on this machine);
 - instead, with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the
   default cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker (its own
   section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
@@ -158,19 +159,17 @@ def spin(n: int = 10_000_000) -> float:
     return time.perf_counter() - t
 
 
-_PLAIN: dict = {}  # .ssp -> this process's loaded master.System (plain_run)
-
-
 def speed() -> str:
     """The machine's speed now, to compare runs made at other times: a plain Python loop's wall time."""
     return f"a 10M-iteration Python loop {spin():.2f} s"
 
 
-def plain_run(ssp: str, stop_time: float) -> float:
-    """Wall s of one run of ``ssp``'s system in this plain process (loaded the first time, not timed)."""
-    s = _PLAIN.get(ssp) or _PLAIN.setdefault(ssp, master.System(ssp))
+def plain_run(run) -> float:
+    """Wall s of ``batch.execute(run)`` in this plain process: what a worker does per run (the system
+    loaded by the first call, which is not timed)."""
+    batch._system(run)
     t = time.perf_counter()
-    s.simulate(stop_time, progress=False)
+    batch.execute(run)
     return time.perf_counter() - t
 
 
@@ -192,18 +191,22 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
 
     from dask.distributed import Client
 
-    print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, alternating 1 / 2 workers "
-          "and 2 workers with Dask's defaults (batch.CLUSTER_CONFIG but the retries left out), each on a "
-          "LocalCluster of its own, the only one alive, its workers' systems loaded before the batch:")
-    setups = {"1": (1, None), "2": (2, None), "2 dask": (2, {"distributed.scheduler.allowed-failures": batch.RETRIES})}
+    print(f"throughput: batches of {stop_time:g} s runs, {runs} runs per worker, on 1 and 2 workers with "
+          "batch.CLUSTER_CONFIG, on 2 with Dask's defaults (plus our retries) and on 2 with the defaults but the "
+          "profiler (last session's settings), in alternating order, each on a LocalCluster of its own, the only "
+          "one alive, its workers' systems loaded before the batch:")
+    retries = {"distributed.scheduler.allowed-failures": batch.RETRIES}
+    setups = {"1": (1, None), "2": (2, None), "2 dask": (2, retries),
+              "2 no profiler": (2, {**retries, "distributed.worker.profile.enabled": False})}
     thr, share, per_cpu, per_run, other, idle = ({k: [] for k in setups} for _ in range(6))
     ceil, ceil_run = [], []
+    one, warm = (batch.plan(ssp, seeds=[0], stop_time=t)[0] for t in (stop_time, 0.01))
     with ProcessPoolExecutor(2) as pool:
         seed = 1
-        [f.result() for f in [pool.submit(plain_run, str(ssp), 0.0) for _ in range(4)]]  # load in both
+        [f.result() for f in [pool.submit(plain_run, warm) for _ in range(4)]]  # load in both
         for _ in range(repeat):
             ceil.append(ceiling(pool, spin))
-            ceil_run.append(ceiling(pool, plain_run, str(ssp), stop_time))
+            ceil_run.append(ceiling(pool, plain_run, one))
             order = list(setups) if len(ceil) % 2 else list(setups)[::-1]  # drift cancels over two rounds
             for k in order:
                 n, config = setups[k]
@@ -223,21 +226,23 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                   f"{ceil[-1]:.0f} %, plain processes {ceil_run[-1]:.0f} %); {load()}")
     eff = [100 * b / (2 * a) for a, b in zip(thr["1"], thr["2"])]
     eff_cpu = [100 * b / a for a, b in zip(per_cpu["1"], per_cpu["2"])]
-    for k, (n, config) in setups.items():
-        label = f"{n} worker{'s' if n > 1 else ' '}" + (", Dask's defaults" if config else "")
+    labels = {"2 dask": ", Dask's defaults", "2 no profiler": ", Dask's defaults but the profiler"}
+    for k, (n, _) in setups.items():
+        label = f"{n} worker{'s' if n > 1 else ' '}" + labels.get(k, "")
         print(f"  {label}: {spread(thr[k])} simulated s / wall s; one run {spread(per_run[k])} s; CPU per worker "
               f"per wall s {spread(share[k], '{:.2f}')}; {spread(per_cpu[k])} simulated s / worker CPU s; "
               f"every thread but the runs' {spread(other[k], '{:.1f}')} % of a core; idle (3 s before the "
               f"batch) {spread(idle[k], '{:.1f}')} % of a core")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
-    print(f"  2 workers, CLUSTER_CONFIG / Dask's defaults: "
-          f"{spread([a / b for a, b in zip(thr['2'], thr['2 dask'])], '{:.3f}')} × the throughput")
+    for k, what in (("2 dask", "Dask's defaults"), ("2 no profiler", "Dask's defaults but the profiler")):
+        print(f"  2 workers, CLUSTER_CONFIG / {what}: "
+              f"{spread([a / b for a, b in zip(thr['2'], thr[k])], '{:.3f}')} × the throughput")
     print(f"  the machine's ceiling (a plain CPU-bound Python loop, 1 process alone / 2 at once): "
           f"{spread(ceil, '{:.0f}')} %; the batch's efficiency / the ceiling: "
           f"{spread([100 * e / c for e, c in zip(eff, ceil)], '{:.0f}')} %")
-    print(f"  plain processes (one {stop_time:g} s run of the same loaded system, 1 process alone / 2 at once, "
-          f"no Dask): {spread(ceil_run, '{:.0f}')} %; the batch's efficiency / theirs: "
+    print(f"  plain processes (batch.execute of one {stop_time:g} s run, a worker's work, 1 process alone / 2 at "
+          f"once, no Dask): {spread(ceil_run, '{:.0f}')} %; the batch's efficiency / theirs: "
           f"{spread([100 * e / c for e, c in zip(eff, ceil_run)], '{:.0f}')} %")
 
 

@@ -43,7 +43,7 @@ from gyroalign_components.platform.core import TRUTH_TOL
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Speed"
 EXPERIMENT = "pitch_sin"
-spread, load = bench_batch.spread, bench_batch.load
+spread = bench_batch.spread
 
 HOUR_SCRIPT = """
 import sys, time

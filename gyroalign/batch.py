@@ -26,12 +26,14 @@ GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``sign
 """
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import io
 import itertools
 import json
 import logging
+import math
 import os
 import re
 import time
@@ -139,8 +141,8 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
     seed_list = [None] if seeds is None else [_seed_triple(s) for s in seeds]
     if not seed_list:
         raise BatchError("nothing to run: no seeds")
-    if stop_time is not None and not stop_time > 0:
-        raise BatchError(f"stop_time={stop_time!r}: must be > 0")
+    if stop_time is not None and not (isinstance(stop_time, (int, float)) and 0 < stop_time < math.inf):
+        raise BatchError(f"stop_time={stop_time!r}: must be a finite number > 0")
     runs = []
     for exp in map(str, exps):
         with master.System(exp) as s:
@@ -204,12 +206,14 @@ _SYSTEMS: dict = {}  # .ssp path -> master.System: this process's loaded systems
 
 
 def _system(run: Run) -> master.System:
-    """This process's loaded system of ``run``'s scenario, reloaded if its FMUs changed since."""
+    """This process's loaded system of ``run``'s scenario, reloaded if its FMUs changed since: its .ssp
+    as resolved where the batch was planned, or, on a worker that does not see that path, the
+    experiment as named (the GUID check below refuses other FMUs)."""
     s = _SYSTEMS.get(run.ssp)
     if s is None or tuple(sorted(s.guids.items())) != run.guids:
         if s is not None:
             s.close()
-        s = _SYSTEMS[run.ssp] = master.System(run.ssp)
+        s = _SYSTEMS[run.ssp] = master.System(run.ssp if os.path.isfile(run.ssp) else run.experiment)
         if tuple(sorted(s.guids.items())) != run.guids:
             raise master.SimulationError("the FMUs changed since the batch was planned (rebuilt?): plan it again")
     return s
@@ -264,8 +268,9 @@ CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,  # the statistical profiler: a stack sample every 10 ms
     "distributed.admin.tick.interval": "1s",  # the event-loop health check, every 20 ms by default
     "distributed.admin.system-monitor.interval": "5s",  # CPU/memory/IO samples, every 500 ms
-    "distributed.worker.memory.monitor-interval": "1s",  # the nanny's RSS check, every 100 ms
+    "distributed.worker.memory.monitor-interval": "1s",  # the nanny's and worker's RSS check, every 100 ms
     "distributed.scheduler.work-stealing": False,  # one run per thread in flight: nothing to steal
+    "distributed.admin.system-monitor.gil.enabled": False,  # with gilknocker installed: a poll every 1 ms
 }
 
 
@@ -295,21 +300,28 @@ def client(workers: int | None = None, scheduler: str | None = None):
     or has no worker within WORKER_WAIT s), or of ``local_cluster(workers)``."""
     from dask.distributed import Client
 
-    if workers is not None and not (isinstance(workers, (int, np.integer)) and workers >= 1):
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or workers < 1):
         raise BatchError(f"workers={workers!r}: must be an integer ≥ 1")
     if not scheduler:
         with local_cluster(workers) as cluster, Client(cluster) as c:
             yield c
         return
+    from distributed.comm import parse_address, parse_host_port
+
+    try:  # a malformed address before a Client is made (a refused one is left half-started)
+        parse_host_port(parse_address(scheduler)[1])
+    except (ValueError, TypeError) as e:
+        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None
     try:
         c = Client(scheduler)
-    except (OSError, ValueError, TypeError) as e:  # nothing listens, a timeout, a malformed address
-        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None
+    except (OSError, ImportError, TimeoutError, asyncio.TimeoutError) as e:  # nothing listens, a timeout, a
+        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None  # version clash
     with c:
         if not c.nthreads():
             try:
                 c.wait_for_workers(1, timeout=WORKER_WAIT)
-            except TimeoutError:
+            except (TimeoutError, asyncio.TimeoutError):
                 raise BatchError(f"the Dask scheduler at {scheduler!r} has no workers "
                                  f"(waited {WORKER_WAIT:g} s)") from None
         yield c
@@ -372,6 +384,19 @@ def _json(v):
     return v.item() if isinstance(v, np.generic) else str(v)
 
 
+def _check_output_folder(out: Path) -> None:
+    """BatchError if ``out`` is a file, or its nearest existing ancestor is not a folder this process may
+    write into (checked before a cluster starts)."""
+    if out.exists() and not out.is_dir():
+        raise BatchError(f"output folder {str(out)!r}: a file of that name exists")
+    base = out.absolute()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise BatchError(f"output folder {str(out)!r}: cannot be created in {str(base)!r} "
+                         f"({'not a folder' if not base.is_dir() else 'not writable'})")
+
+
 def _output_folder(out: Path) -> None:
     """Create ``out`` (and its parents); BatchError naming the path if that cannot be done."""
     try:
@@ -410,8 +435,8 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     out = Path(out) if out is not None else None
     if signals and out is None:
         raise BatchError("signals need an output folder")
-    if out is not None and out.exists() and not out.is_dir():
-        raise BatchError(f"output folder {str(out)!r}: a file of that name exists")
+    if out is not None:
+        _check_output_folder(out)
     signals = check_signals(runs, signals) if signals else None
     done = {k: row for k, row in (read_journal(out) if out else {}).items() if row.get("status") == "ok"}
     todo = [r for r in runs if r.key not in done]
@@ -430,7 +455,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     table[[*SEEDS, "pid"]] = table[[*SEEDS, "pid"]].astype("Int64")  # missing (own seeds, crashed worker): empty
     _uniform(table, swept_names(runs))
     if out is not None:
-        _output_folder(out)
+        _output_folder(out)  # made above, or read from; but not yet for a batch of no runs
         atomic_write(out / TABLE_CSV, table.to_csv(index=False))
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)

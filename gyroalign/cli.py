@@ -86,7 +86,10 @@ def cmd_simulate(sub) -> None:
             from . import scoring
 
             k = scoring.start_index(r)
-            if len(r) - k < 2:
+            if not (r["motion_profile.running"] > 0.5).any():
+                print("note: motion_profile.running never rose: the scores below are of the rest before the motion; "
+                      "give a longer --stop-time", file=sys.stderr)
+            elif len(r) - k < 2:
                 print(f"note: {len(r) - k} sample(s) from the rise of motion_profile.running at t = {r['time'][k]:g} s "
                       "to the end: the scores below say nothing; give a longer --stop-time", file=sys.stderr)
             print(score_table(batch.score_row(r)))
@@ -153,12 +156,14 @@ def cmd_sweep(sub) -> None:
                   f"runs.csv and runs.parquet will hold this batch's {len(runs)}", file=sys.stderr)
         try:
             table = batch.run(runs, args.output, args.signals, args.workers, args.scheduler)
-        except batch.BatchError as e:
+        except (master.SimulationError, batch.BatchError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
-            print(f"\ninterrupted: the runs finished so far are in {args.output}/runs.jsonl; the same command "
-                  "again runs only the others", file=sys.stderr)
+            journal = args.output / batch.JOURNAL
+            print("\ninterrupted" + (f": the runs finished so far are in {journal}; the same command again "
+                                     "runs only the others" if journal.is_file() else " before any run finished"),
+                  file=sys.stderr)
             return 130
         failed = table[table["status"] != "ok"]
         for _, row in failed.head(5).iterrows():

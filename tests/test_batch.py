@@ -96,12 +96,20 @@ def _config(names):
     return {k: dask.config.get(k) for k in names}
 
 
+def _worker_callbacks(dask_worker):
+    return sorted(dask_worker.periodic_callbacks)
+
+
 def test_our_local_cluster_runs_its_scheduler_and_workers_with_cluster_config():
-    """The nannies pass CLUSTER_CONFIG on to the worker processes they spawn (and the scheduler has it)."""
+    """The nannies pass CLUSTER_CONFIG on to the worker processes they spawn, and it takes effect:
+    no profiler on the workers, no work stealing on the scheduler."""
     with batch.local_cluster(1) as cluster, Client(cluster) as c:
         workers = c.run(_config, list(batch.CLUSTER_CONFIG))
-        scheduler = c.run_on_scheduler(_config, list(batch.CLUSTER_CONFIG))
-    assert list(workers.values()) == [batch.CLUSTER_CONFIG] and scheduler == batch.CLUSTER_CONFIG
+        callbacks = list(c.run(_worker_callbacks).values())[0]
+        extensions = c.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.extensions))
+    assert list(workers.values()) == [batch.CLUSTER_CONFIG]
+    assert "heartbeat" in callbacks and not [k for k in callbacks if k.startswith("profile")]
+    assert "stealing" not in extensions and "shuffle" in extensions
 
 
 def test_a_worker_killed_mid_run_fails_that_run_only_and_a_rerun_completes_it(pitch, tmp_path):
@@ -224,11 +232,13 @@ def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, 
     (tmp_path / "a.csv").write_text("x")
     for kwargs, says in (
             ({"out": tmp_path / "a.csv"}, "a file of that name exists"),
+            ({"out": tmp_path / "a.csv" / "sub"}, f"cannot be created in {str(tmp_path / 'a.csv')!r} (not a folder)"),
             ({"out": out, "signals": ["fuzzy_ekf.att_estt[2]"]}, "unknown signal 'fuzzy_ekf.att_estt[2]'; did you "
                                                                  "mean fuzzy_ekf.att_est[2]"),
             ({"out": out, "signals": ["platform.att_true"]}, "(or platform.att_true[*] for every element)"),
             ({"out": out, "workers": -1}, "workers=-1: must be an integer ≥ 1"),
             ({"out": out, "workers": 0}, "workers=0: must be an integer ≥ 1"),
+            ({"out": out, "workers": True}, "workers=True: must be an integer ≥ 1"),
             ({"out": out, "scheduler": "notanaddress"}, "cannot connect to the Dask scheduler at 'notanaddress'"),
             ({"out": out, "scheduler": "tcp://127.0.0.1:9"}, "cannot connect to the Dask scheduler at 'tcp://127.0.0.1:9'")):
         with dask.config.set({"distributed.comm.timeouts.connect": "2s"}), \
@@ -244,15 +254,27 @@ def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, 
     assert batch.check_signals(runs, ["platform.att_true[*]"]) == [f"platform.att_true[{i}]" for i in (1, 2, 3)]
     with pytest.raises(batch.BatchError, match="nothing to run: no seeds"):
         batch.plan(pitch, seeds=[])
-    with pytest.raises(batch.BatchError, match=re.escape("stop_time=-2.0: must be > 0")):
-        batch.plan(pitch, seeds=[1], stop_time=-2.0)
+    for bad in (-2.0, 0.0, float("inf"), float("nan"), "60"):
+        with pytest.raises(batch.BatchError, match=re.escape(f"stop_time={bad!r}: must be a finite number > 0")):
+            batch.plan(pitch, seeds=[1], stop_time=bad)
 
 
-def test_an_interrupted_sweep_says_how_to_resume_without_a_traceback(pitch, tmp_path, monkeypatch, capsys):
-    def interrupted(*args, **kwargs):
+def test_an_interrupted_sweep_says_how_to_resume_and_the_rerun_runs_the_rest(pitch, tmp_path, monkeypatch, capsys):
+    """Ctrl-C after the first of two runs was recorded: exit 130 and how to resume; the rerun runs
+    only the second."""
+    run_all = batch._run_all
+
+    def interrupted(c, todo, signals, signal_dir, journal, rows, show_progress):
+        run_all(c, todo[:1], signals, signal_dir, journal, rows, show_progress)
         raise KeyboardInterrupt
-    monkeypatch.setattr(batch, "run", interrupted)
-    assert cli.main(["sweep", str(pitch), "--set", "gyro.arw[1]=0.001,0.002", "--seeds", "1", "-o",
-                     str(tmp_path)]) == 130
-    err = capsys.readouterr().err
-    assert "interrupted: the runs finished so far are in" in err and "Traceback" not in err
+    args = ["sweep", str(pitch), "--set", "gyro.arw[1]=0.001,0.002", "--seeds", "1", "--stop-time", str(T),
+            "--workers", "1", "-o", str(tmp_path)]
+    monkeypatch.setattr(batch, "_run_all", interrupted)
+    assert cli.main(args) == 130
+    assert f"interrupted: the runs finished so far are in {tmp_path / batch.JOURNAL}" in capsys.readouterr().err
+    first = [json.loads(line)["key"] for line in (tmp_path / batch.JOURNAL).read_text().splitlines()]
+    monkeypatch.setattr(batch, "_run_all", run_all)
+    assert cli.main(args) == 0
+    assert "2 runs, 1 of them done already" in capsys.readouterr().out
+    keys = [json.loads(line)["key"] for line in (tmp_path / batch.JOURNAL).read_text().splitlines()]
+    assert len(first) == 1 and keys[:1] == first and len(keys) == 2 and keys[1] != first[0]
