@@ -261,8 +261,8 @@ RETRIES = 1  # times the scheduler of our LocalCluster reruns a run whose worker
 
 
 # Dask settings of our LocalCluster: each periodic callback wakes a process's event loop, which in a
-# worker takes the GIL from the run (measured with psutil's per-thread CPU, 2 workers on 2 cores:
-# everything but the two run threads used 8-10 % of a core with Dask's defaults, 3 % with these)
+# worker takes the GIL from the run (benchmarks/bench_batch.py, psutil's per-thread CPU, 2 workers on
+# 2 cores: everything but the two run threads used 10.5 % of a core with Dask's defaults, 3.0 % with these)
 CLUSTER_CONFIG = {
     "distributed.scheduler.allowed-failures": RETRIES,
     "distributed.worker.profile.enabled": False,  # the statistical profiler: a stack sample every 10 ms
