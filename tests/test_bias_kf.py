@@ -43,7 +43,8 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
                                  "scale_error": [0.02] * 3},
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
-                                 "fk_error_rest": [0.002 * DEG] * 3, "fk_error_rate": [0.006, 0.008, 0.012]}])
+                                 "fk_error_rest": [0.002 * DEG] * 3, "fk_error_rate": [0.006, 0.008, 0.012],
+                                 "fk_lead_threshold": 0.1 * DEG}])
 def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
     """1 h at 0.1 s (36 000 steps), noisy rates and FK, biases drifting: P symmetric to 1e-12 relative,
     every eigenvalue > 0, at every 100th step."""
@@ -127,6 +128,24 @@ def test_R_grows_with_the_square_of_the_rate_by_fk_error_rate():
     assert checked > 1000 and c**2 * m2.max() > 0.2 * moving**2  # the rate term is a fifth of R or more
 
 
+def test_the_fk_lead_fades_out_at_rest_by_fk_lead_threshold():
+    """g·τ_l with g = m²/(m² + m_l²): none at rest (m² = 0), half at m = m_l, all of it in motion; and
+    with m_l = 0 the lead is τ_l whatever the motion (the filter without the gate)."""
+    T, lead, m_l = 0.01, np.array([0.0035, 0.002, 0.001]), 0.1 * DEG
+
+    def kf(threshold):
+        f = FuzzyEKF(filter="bias_kf", fk_lead=lead.tolist(), fk_lead_threshold=threshold)
+        f.step(0.0, T, np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        return f.kf
+
+    gated, plain = kf(m_l), kf(0.0)
+    assert np.array_equal(gated.lead(0.0), [0.0] * 3)
+    assert np.allclose(gated.lead(m_l**2) * T, lead / 2, rtol=1e-12, atol=0)
+    assert np.allclose(gated.lead((100 * m_l) ** 2) * T, lead, rtol=1e-4, atol=0)
+    assert all(np.array_equal(plain.lead(m2), plain.lead_T) for m2 in (0.0, m_l**2, 1.0))
+    assert np.allclose(plain.lead_T * T, lead, rtol=1e-15, atol=0)
+
+
 def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
     f = FuzzyEKF(filter="bias_kf", x0=[0.01, 0.02, 0.03])
     y = f.step(0.0, 0.01, np.r_[0.1, 0.1, 0.1, 0.5, 0.5, 0.5, 0.0])
@@ -137,7 +156,8 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
                                  {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
-                                 {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3}])
+                                 {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},
+                                 {"fk_lead_threshold": -0.001}])
 def test_bias_filter_parameters_out_of_range_are_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         FuzzyEKF(**bad)

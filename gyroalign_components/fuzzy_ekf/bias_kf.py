@@ -10,9 +10,11 @@ z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
     Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, σ_c²(1 − ρ²))     N ARW, B bias instability, K RRW (the
                                                                       gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
-    h  = a⁻ + τ_l∘ȧ + c,  ȧ = E(a)ω                                  the FK leads the truth by τ_l (the
+    h  = a⁻ + g·τ_l∘ȧ + c,  ȧ = E(a)ω                                the FK leads the truth by τ_l (the
                                                                       transmissions' damping force)
-    H  = ∂h/∂x = [I 0 I] + diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
+    H  = ∂h/∂x = [I 0 I] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
+    g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
+                                                                      adds only τ_l × the gyro's noise
     y  = wrap(z − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
 R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
@@ -41,10 +43,10 @@ class BiasKF:
 
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
                  adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest, motion_threshold: float,
-                 motion_time: float, rate_var):
+                 motion_time: float, rate_var, lead_threshold: float = 0.0):
         """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
         (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m,
-        rate_var σ_ω² per axis."""
+        rate_var σ_ω² per axis; lead_threshold m_l."""
         self.n_c = 3 if corr_time > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
@@ -64,6 +66,7 @@ class BiasKF:
         self.R0 = np.asarray(fk_var, dtype=float)
         self.R_rest = np.asarray(fk_var_rest, dtype=float)
         self.m0_2 = motion_threshold**2
+        self.ml_2 = lead_threshold**2
         self.R_rate = np.asarray(rate_var, dtype=float)
         self.mu = dt / motion_time  # the motion's low pass, per step
         self.ms_i = np.zeros(3)  # low-passed ω_i² (their sum: the low-passed |ω|²)
@@ -91,13 +94,18 @@ class BiasKF:
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
         return singular
 
+    def lead(self, m2: float) -> np.ndarray:
+        """g·τ_l/T per axis at the motion m² (g = m²/(m² + m_l²), 1 when m_l = 0)."""
+        return self.lead_T if self.ml_2 == 0.0 else self.lead_T * (m2 / (m2 + self.ml_2))
+
     def update(self, z, wrap) -> np.ndarray:
         """Kalman update with the FK attitude z; returns the innovation y = wrap(z − h(x⁻))."""
         x, P = self.x, self.P
-        H = self.H0 + self.lead_T[:, None] * self.da_dot_T
-        y = np.array([wrap(v) for v in z - self.H0 @ x - self.lead_T * self.a_dot_T])
-        HPH = H @ P @ H.T
         m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
+        lead = self.lead(m2)
+        H = self.H0 + lead[:, None] * self.da_dot_T
+        y = np.array([wrap(v) for v in z - self.H0 @ x - lead * self.a_dot_T])
+        HPH = H @ P @ H.T
         R = self.R_rest + (self.R0 - self.R_rest) * (m2 / (m2 + self.m0_2))
         R = R + self.R_rate * np.maximum(self.ms_i - self.noise_ms_i, 0.0)
         if self.lam is not None:

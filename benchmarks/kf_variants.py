@@ -1,0 +1,67 @@
+"""BEST_KF against parameter variants of the bias filter, on seed pairs the study never evaluates on.
+
+Per scenario of gyroalign.study and seed pair: one run of the best chain (the monolithic chain, as the
+study's tuning uses it), the estimator's core re-stepped with experiments.BEST_KF and with each variant
+(BEST_KF with some parameters changed). Prints per scenario the RMS norm (°, mean over the pairs) and
+the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost Σ RMS/RMS_FK per axis over all.
+A variant that wins here is a candidate for the next ``python -m gyroalign.study --tune``, not a tuning.
+
+    python benchmarks/kf_variants.py [--pairs 11,10 21,20 31,30] [--workers 2]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from gyroalign import experiments, study
+
+DEG = math.pi / 180.0
+VARIANTS = {
+    "BEST_KF": {},
+    "fk_lead_threshold 0.1°/s, fk_error_rest 0.0001°": {"fk_lead_threshold": 0.1 * DEG,
+                                                         "fk_error_rest": [1e-4 * DEG] * 3},
+    "fk_error_rest 0.0001° alone": {"fk_error_rest": [1e-4 * DEG] * 3},
+    "scale_error 0.012": {"scale_error": [0.012] * 3},
+    "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
+}
+
+
+def task(args) -> tuple:
+    scenario, pair = args
+    base = study.chain_base(scenario, pair)
+    fk = study.score_of(base, study.vec(base, "platform.att_fk"))[0]
+    return scenario, fk, {k: study.rerun_rms(base, {**experiments.BEST_KF, **v}) for k, v in VARIANTS.items()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", nargs="+", default=["11,10", "21,20", "31,30"], help="gyro,platform seed pairs")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    pairs = [tuple(int(x) for x in p.split(",")) for p in args.pairs]
+    if set(pairs) & set(study.EVAL_SEEDS):
+        ap.error(f"{sorted(set(pairs) & set(study.EVAL_SEEDS))}: the study's evaluation pairs")
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        res = list(pool.map(task, [(s, p) for s in study.SCENARIOS for p in pairs]))
+    print(f"seed pairs {pairs}; RMS norm (°), mean over the pairs (worst axis RMS / FK's over the pairs)\n")
+    print("| variant | " + " | ".join(study.SCENARIOS) + " | cost |")
+    print("|---|" + "---:|" * (len(study.SCENARIOS) + 1))
+    for k in VARIANTS:
+        cells, cost = [], 0.0
+        for scenario in study.SCENARIOS:
+            rows = [(fk, rms[k]) for s, fk, rms in res if s == scenario]
+            cells.append(f"{np.mean([np.linalg.norm(r) for _, r in rows]):.4f} "
+                         f"({max(float(np.max(r / fk)) for fk, r in rows):.4f})")
+            cost += sum(float(np.sum(r / fk)) for fk, r in rows)
+        print(f"| {k} | " + " | ".join(cells) + f" | {cost:.3f} |")
+    print(f"\n{time.perf_counter() - t0:.0f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
