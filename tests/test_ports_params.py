@@ -49,3 +49,22 @@ def test_state_round_trip():
     t.step(0, 0.01, np.ones(3))
     t.set_state(s)
     assert np.all(t.y == 0)
+
+
+def test_value_errors_cross_a_process_pool_whole():
+    """A ParameterError or InputError raised in a pool worker reaches the caller with its message and
+    fields (an unpicklable exception would hang multiprocessing.Pool's result thread)."""
+    import multiprocessing
+    import pickle
+
+    from gyroalign_components.common.core import InputError
+
+    for e in (ParameterError("fk_lead_threshold", np.zeros(3), "a scalar"), InputError("rate[1]", 1e9, "> 50")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e) and back.name == e.name and back.reason == e.reason
+    with multiprocessing.get_context("fork").Pool(1) as pool, pytest.raises(ParameterError, match="gain=-1: must"):
+        pool.apply(_raise, ())
+
+
+def _raise():
+    raise ParameterError("gain", -1, "must be > 0")

@@ -25,20 +25,30 @@ import numpy as np
 from . import ports as _ports
 
 
-class ParameterError(ValueError):
+class _BadValue(ValueError):
+    """``<kind> name=value: reason``; picklable, so that it crosses a process pool whole (with the
+    default pickling of an exception, the three-argument __init__ fails in the receiving process)."""
+
+    kind = "value"
+
+    def __init__(self, name: str, value, reason: str):
+        self.name, self.value, self.reason = name, value, reason
+        super().__init__(f"{self.kind} {name}={_show(value)}: {reason}")
+
+    def __reduce__(self):
+        return type(self), (self.name, self.value, self.reason)
+
+
+class ParameterError(_BadValue):
     """A parameter has a value the model cannot use."""
 
-    def __init__(self, name: str, value, reason: str):
-        self.name, self.value, self.reason = name, value, reason
-        super().__init__(f"parameter {name}={_show(value)}: {reason}")
+    kind = "parameter"
 
 
-class InputError(ValueError):
+class InputError(_BadValue):
     """An input signal has a value the model cannot use (NaN, inf, out of range)."""
 
-    def __init__(self, name: str, value, reason: str):
-        self.name, self.value, self.reason = name, value, reason
-        super().__init__(f"input {name}={_show(value)}: {reason}")
+    kind = "input"
 
 
 def _show(value) -> str:
