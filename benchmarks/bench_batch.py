@@ -125,9 +125,14 @@ def thread_cpu(pids) -> dict:
     return out
 
 
+def cluster_pids(c) -> list[int]:
+    """This process's pid (the client, and a LocalCluster's scheduler and nannies), then the workers' of ``c``."""
+    return [os.getpid(), *c.run(os.getpid).values()]
+
+
 def idle_cpu(c, seconds: float) -> float:
     """The CPU an idle cluster (the workers of client ``c``, and this process) uses, in % of one core."""
-    pids = [os.getpid(), *c.run(os.getpid).values()]
+    pids = cluster_pids(c)
     before = thread_cpu(pids)
     time.sleep(seconds)
     return 100 * sum(v - before.get(k, 0.0) for k, v in thread_cpu(pids).items()) / seconds
@@ -138,7 +143,7 @@ def timed_batch(ssp: Path, c, seeds, stop_time: float) -> tuple[float, float, fl
     of client ``c``. The other threads: this process's (the client, and a LocalCluster's scheduler and
     nannies) and the workers' threads but the one that ran the batch (the one that used the most CPU)."""
     runs = batch.plan(ssp, seeds=seeds, stop_time=stop_time)
-    pids = [os.getpid(), *c.run(os.getpid).values()]
+    pids = cluster_pids(c)
     cpu0, threads0 = sum(c.run(cpu_seconds).values()), thread_cpu(pids)
     t = time.perf_counter()
     table = batch.run(runs, scheduler=c.scheduler.address, show_progress=False)
@@ -211,7 +216,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
             for k in order:
                 n, config = setups[k]
                 with batch.local_cluster(n, config) as cluster, Client(cluster) as c:
-                    c.run(preload, batch.plan(ssp, stop_time=stop_time)[0])
+                    c.run(preload, one)
                     idle[k].append(idle_cpu(c, 3.0))
                     wall, cpu, rest, table = timed_batch(ssp, c, range(seed, seed + n * runs), stop_time)
                 seed += n * runs
@@ -226,16 +231,16 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                   f"{ceil[-1]:.0f} %, plain processes {ceil_run[-1]:.0f} %); {load()}")
     eff = [100 * b / (2 * a) for a, b in zip(thr["1"], thr["2"])]
     eff_cpu = [100 * b / a for a, b in zip(per_cpu["1"], per_cpu["2"])]
-    labels = {"2 dask": ", Dask's defaults", "2 no profiler": ", Dask's defaults but the profiler"}
+    baselines = {"2 dask": "Dask's defaults", "2 no profiler": "Dask's defaults but the profiler"}
     for k, (n, _) in setups.items():
-        label = f"{n} worker{'s' if n > 1 else ' '}" + labels.get(k, "")
+        label = f"{n} worker{'s' if n > 1 else ' '}" + (f", {baselines[k]}" if k in baselines else "")
         print(f"  {label}: {spread(thr[k])} simulated s / wall s; one run {spread(per_run[k])} s; CPU per worker "
               f"per wall s {spread(share[k], '{:.2f}')}; {spread(per_cpu[k])} simulated s / worker CPU s; "
               f"every thread but the runs' {spread(other[k], '{:.1f}')} % of a core; idle (3 s before the "
               f"batch) {spread(idle[k], '{:.1f}')} % of a core")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
-    for k, what in (("2 dask", "Dask's defaults"), ("2 no profiler", "Dask's defaults but the profiler")):
+    for k, what in baselines.items():
         print(f"  2 workers, CLUSTER_CONFIG / {what}: "
               f"{spread([a / b for a, b in zip(thr['2'], thr[k])], '{:.3f}')} × the throughput")
     print(f"  the machine's ceiling (a plain CPU-bound Python loop, 1 process alone / 2 at once): "

@@ -309,14 +309,12 @@ def client(workers: int | None = None, scheduler: str | None = None):
         return
     from distributed.comm import parse_address, parse_host_port
 
-    try:  # a malformed address before a Client is made (a refused one is left half-started)
+    try:  # the address parsed first: a Client refused for a malformed one is left half-started
         parse_host_port(parse_address(scheduler)[1])
-    except (ValueError, TypeError) as e:
-        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None
-    try:
         c = Client(scheduler)
-    except (OSError, ImportError, TimeoutError, asyncio.TimeoutError) as e:  # nothing listens, a timeout, a
-        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None  # version clash
+    except (ValueError, TypeError, OSError, ImportError, TimeoutError, asyncio.TimeoutError) as e:
+        # malformed, nothing listens, a timeout, a version clash
+        raise BatchError(f"cannot connect to the Dask scheduler at {scheduler!r}: {e}") from None
     with c:
         if not c.nthreads():
             try:
@@ -420,10 +418,12 @@ def check_signals(runs: list[Run], signals: list[str]) -> list[str]:
 def _uniform(table: pd.DataFrame, columns) -> None:
     """Columns holding values of several types (a swept number list with a text value in it) as text,
     so that the table can be written as Parquet; missing values stay missing."""
+    def missing(v) -> bool:
+        return v is None or (isinstance(v, float) and math.isnan(v))
+
     for c in columns:
-        kinds = {type(v) for v in table[c] if v is not None and not (isinstance(v, float) and np.isnan(v))}
-        if len(kinds) > 1:
-            table[c] = [v if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in table[c]]
+        if len({type(v) for v in table[c] if not missing(v)}) > 1:
+            table[c] = [v if missing(v) else str(v) for v in table[c]]
 
 
 def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str] | None = None,

@@ -144,17 +144,13 @@ def cmd_sweep(sub) -> None:
             seeds = batch.parse_seeds(args.seeds) if args.seeds else None
             runs = batch.plan(args.experiments, grid=None if args.zip else values, zipped=values if args.zip else None,
                               seeds=seeds, stop_time=args.stop_time, master_name=args.master)
-        except (master.SimulationError, batch.BatchError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        recorded = batch.read_journal(args.output) if args.output.is_dir() else {}
-        done = sum(recorded.get(r.key, {}).get("status") == "ok" for r in runs)
-        print(f"{len(runs)} runs, {done} of them done already in {args.output}")
-        others = len(set(recorded) - {r.key for r in runs})
-        if others:
-            print(f"note: {args.output}/runs.jsonl also holds {others} runs of another batch: it keeps them, "
-                  f"runs.csv and runs.parquet will hold this batch's {len(runs)}", file=sys.stderr)
-        try:
+            recorded = batch.read_journal(args.output)
+            done = sum(recorded.get(r.key, {}).get("status") == "ok" for r in runs)
+            print(f"{len(runs)} runs, {done} of them done already in {args.output}")
+            others = len(set(recorded) - {r.key for r in runs})
+            if others:
+                print(f"note: {args.output}/runs.jsonl also holds {others} runs of another batch: it keeps them, "
+                      f"runs.csv and runs.parquet will hold this batch's {len(runs)}", file=sys.stderr)
             table = batch.run(runs, args.output, args.signals, args.workers, args.scheduler)
         except (master.SimulationError, batch.BatchError) as e:
             print(f"error: {e}", file=sys.stderr)
