@@ -12,7 +12,9 @@
   CPU every thread but the runs' used during the batch and in 3 idle seconds before it (the client,
   scheduler and nannies in this process, the workers' event loops); the CPU time the workers got per
   wall second (below 1 per worker: the cores were busy elsewhere, or stolen by the hypervisor) and the
-  simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; and
+  simulated s per worker CPU s, whose 2-to-1 ratio is the efficiency the batch itself allows; the
+  efficiency with each batch's throughput divided by the VM's speed about it (a plain loop alone just
+  before and just after it: the speed drifts between the batches of a round); and
   before each round the machine's own ceilings: one plain CPU-bound Python loop alone against two at
   once (two vCPUs that share a physical core, its caches or its clock slow each other down), and one
   run as a worker executes it (``batch.execute``) in a plain process alone against two at once (no
@@ -156,6 +158,9 @@ def timed_batch(ssp: Path, c, seeds, stop_time: float) -> tuple[float, float, fl
     return wall, cpu, sum(used.values()) - run_threads, table
 
 
+SPIN = 2_000_000  # the loop about each batch: about 0.13 s
+
+
 def spin(n: int = 10_000_000) -> float:
     """Wall s of n iterations of a plain CPU-bound Python loop (no memory traffic to speak of)."""
     t, x = time.perf_counter(), 0
@@ -203,7 +208,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
     retries = {"distributed.scheduler.allowed-failures": batch.RETRIES}
     setups = {"1": (1, None), "2": (2, None), "2 dask": (2, retries),
               "2 no profiler": (2, {**retries, "distributed.worker.profile.enabled": False})}
-    thr, share, per_cpu, per_run, other, idle = ({k: [] for k in setups} for _ in range(6))
+    thr, share, per_cpu, per_run, other, idle, loop = ({k: [] for k in setups} for _ in range(7))
     ceil, ceil_run = [], []
     one, warm = (batch.plan(ssp, seeds=[0], stop_time=t)[0] for t in (stop_time, 0.01))
     with ProcessPoolExecutor(2) as pool:
@@ -218,7 +223,9 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                 with batch.local_cluster(n, config) as cluster, Client(cluster) as c:
                     c.run(preload, one)
                     idle[k].append(idle_cpu(c, 3.0))
+                    before = spin(SPIN)
                     wall, cpu, rest, table = timed_batch(ssp, c, range(seed, seed + n * runs), stop_time)
+                    loop[k].append((before + spin(SPIN)) / 2)  # the VM's speed about the batch
                 seed += n * runs
                 thr[k].append(n * runs * stop_time / wall)
                 share[k].append(cpu / (wall * n))
@@ -231,6 +238,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
                   f"{ceil[-1]:.0f} %, plain processes {ceil_run[-1]:.0f} %); {load()}")
     eff = [100 * b / (2 * a) for a, b in zip(thr["1"], thr["2"])]
     eff_cpu = [100 * b / a for a, b in zip(per_cpu["1"], per_cpu["2"])]
+    eff_speed = [e * l2 / l1 for e, l1, l2 in zip(eff, loop["1"], loop["2"])]
     baselines = {"2 dask": "Dask's defaults", "2 no profiler": "Dask's defaults but the profiler"}
     for k, (n, _) in setups.items():
         label = f"{n} worker{'s' if n > 1 else ' '}" + (f", {baselines[k]}" if k in baselines else "")
@@ -239,6 +247,9 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
               f"every thread but the runs' {spread(other[k], '{:.1f}')} % of a core; idle (3 s before the "
               f"batch) {spread(idle[k], '{:.1f}')} % of a core")
     print(f"  parallel efficiency thr(2) / (2 thr(1)): {spread(eff, '{:.0f}')} %")
+    print(f"  the same, each batch's throughput divided by the VM's speed about it (a plain loop alone just before and "
+          f"after): {spread(eff_speed, '{:.0f}')} %; the loop's time about the 2-worker batch / about the 1-worker "
+          f"batch: {spread([b / a for a, b in zip(loop['1'], loop['2'])], '{:.3f}')}")
     print(f"  efficiency per CPU s the workers got (simulated s / CPU s, 2 workers / 1): {spread(eff_cpu, '{:.0f}')} %")
     for k, what in baselines.items():
         print(f"  2 workers, CLUSTER_CONFIG / {what}: "

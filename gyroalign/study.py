@@ -24,6 +24,7 @@ Procedure:
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -35,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+import gyroalign_components
 from gyroalign_components.common.rotation import wrap_angle
 
 from . import build, chain, experiments, paths, peers, scoring, ssp_build, system
@@ -44,7 +46,7 @@ RESULTS = paths.results_dir()  # ./results
 WORK = paths.build_dir() / "study"
 STOP, SKIP, DT = 60.0, 5.0, system.DT
 DEG = math.pi / 180.0
-TUNE_SEEDS = ((11, 10),)  # (gyro, platform): tuning only
+TUNE_SEEDS = ((11, 10), (21, 20), (31, 30))  # (gyro, platform): tuning only
 EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
 ORACLE_SEEDS = 1  # the oracle's search uses the first evaluation pair
 BIAS_TIME = 30.0  # s after the rise: the bias check
@@ -192,14 +194,23 @@ def chain_scores(scenario: str, seeds, stop_time: float = STOP, oracle_ekf: dict
     return out
 
 
-def coordinate_search(cost, start: dict, grids: dict, passes: int = 1) -> dict:
-    """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes,
-    each axis keeps its value of least cost(params) (an (3,) array); ``passes`` rounds."""
+def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: float | None = None) -> dict:
+    """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes;
+    cost(params) is (3,) or per case (n, 3); each axis keeps its value of least total cost, a parameter
+    whose start is a scalar the one value of least total cost over the axes; with ``bound``, only among
+    the values whose every case is ≤ bound on that axis (all axes for a scalar), where there are any;
+    ``passes`` rounds."""
     best = {k: np.array(v, dtype=float) for k, v in start.items()}
     for _ in range(passes):
         for name, grid in grids.items():
-            trial = [cost({**best, name: np.full(3, g)}) for g in grid]
-            best[name] = np.array([grid[i] for i in np.argmin(np.array(trial), axis=0)])
+            scalar = best[name].ndim == 0
+            trial = np.array([np.atleast_2d(cost({**best, name: np.array(g) if scalar else np.full(3, g)}))
+                              for g in grid])  # (grid, case, axis)
+            total = trial.sum(axis=1)
+            ok = np.ones(total.shape, bool) if bound is None else (trial <= bound).all(axis=1)
+            if scalar:
+                ok, total = ok.all(axis=1), total.sum(axis=1)
+            best[name] = np.array(grid)[np.argmin(np.where(ok | ~ok.any(axis=0), total, np.inf), axis=0)]
     return {k: v.tolist() for k, v in best.items()}
 
 
@@ -209,8 +220,9 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
 # the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
 # at rest and the scale-factor uncertainty (none on a data sheet) are tuned
 KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)],
-            "fk_error_rest": [x * DEG for x in (0.002, 0.005, 0.01, 0.02)], "scale_error": [0.0, 0.03],
-            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016]}
+            "fk_error_rest": [x * DEG for x in (0.0001, 0.0005, 0.002, 0.005, 0.01, 0.02)],
+            "scale_error": [0.0, 0.01, 0.03], "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016],
+            "fk_lead_threshold": [x * DEG for x in (0.0, 0.03, 0.1, 0.3)]}  # a scalar: one threshold on |ω|
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
@@ -246,19 +258,25 @@ def oracle(scenario: str) -> dict:
     return {"filter": "bias_kf", **found}
 
 
-# the steps from the best chain of two rounds ago to this one (``--ablation``, TUNE_SEEDS only)
+# the steps from the best chain of three rounds ago to this one (``--ablation``, TUNE_SEEDS only)
 PREVIOUS_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0],
                "fk_error_rest": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG]}  # R constant, as then
-LAST_KF = {**experiments.BEST_KF, "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_error_rate": [0.0] * 3}
+LEAD_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
+           "fk_error_rest": [0.002 * DEG, 0.005 * DEG, 0.002 * DEG], "scale_error": [0.0] * 3}
+LAST_KF = {**LEAD_KF, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_error_rate": [0.006, 0.008, 0.012]}
 ABLATION = (
-    ("two rounds ago: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
+    ("three rounds ago: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
      PREVIOUS_KF),
     ("+ the gyro alignment K̂⁻¹ (same filter)", True, PREVIOUS_KF),
     ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", True,
-     {**LAST_KF, "fk_lead": [0.0] * 3, "fk_error_rest": LAST_KF["fk_error"]}),
-    ("+ fk_lead of BEST_KF, R constant", True, {**LAST_KF, "fk_error_rest": LAST_KF["fk_error"]}),
-    ("+ fk_error_rest of BEST_KF: last round's BEST_KF", True, LAST_KF),
-    ("+ fk_error_rate, fk_error 0.05/0.07/0.05°: BEST_KF", True, experiments.BEST_KF),
+     {**LEAD_KF, "fk_lead": [0.0] * 3, "fk_error_rest": LEAD_KF["fk_error"]}),
+    ("+ fk_lead 2.5/3.5/2.5 ms, R constant", True, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
+    ("+ fk_error_rest 0.002/0.005/0.002°: two rounds ago", True, LEAD_KF),
+    ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05°: last round", True, LAST_KF),
+    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on pitch", True,
+     {**LAST_KF, "scale_error": experiments.BEST_KF["scale_error"],
+      "fk_error_rate": experiments.BEST_KF["fk_error_rate"]}),
+    ("+ fk_error_rest 0.0001/0.002/0.0001°, fk_lead_threshold 0.03°/s: BEST_KF", True, experiments.BEST_KF),
     ("BEST_KF without the alignment", False, experiments.BEST_KF),
 )
 
@@ -285,7 +303,8 @@ def ablation(workers: int = 2) -> str:
 
 def tune(workers: int = 2) -> dict:
     """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
-    peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs."""
+    peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs; bias_kf's values only
+    among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK)."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -294,16 +313,15 @@ def tune(workers: int = 2) -> dict:
     fk = [score_of(b, vec(b, "platform.att_fk"))[0] for b in _BASES]
     n = len(_BASES)
     with multiprocessing.get_context("fork").Pool(workers) as pool:
-        def kf_cost(fixed):
-            return lambda v: sum(x / f for x, f in zip(pool.map(_rerun_task, [(i, {**fixed, **v}) for i in range(n)]),
-                                                    fk))
+        def kf_cost(fixed):  # (case, axis): RMS / RMS_FK
+            return lambda v: np.array(pool.map(_rerun_task, [(i, {**fixed, **v}) for i in range(n)])) / fk
 
         def peer_cost(name, fixed):
-            return lambda v: sum(x / f for x, f in zip(pool.map(_peer_task, [(i, name, {**fixed, **v})
-                                                                             for i in range(n)]), fk))
+            return lambda v: np.array(pool.map(_peer_task, [(i, name, {**fixed, **v}) for i in range(n)])) / fk
 
         out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
-            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2)}}
+            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
+            bound=1.0)}}  # the target: never worse than FK (on the tuning cases)
         print(f"bias_kf: {out['bias_kf']!r}", flush=True)
         fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
@@ -311,7 +329,7 @@ def tune(workers: int = 2) -> dict:
         print(f"adaptive_bias_kf: {out['adaptive_bias_kf']!r}", flush=True)
         for name, grids in PEER_GRIDS.items():
             start = {k: peers.TUNED[name][k] for k in grids}
-            out[name] = coordinate_search(peer_cost(name, {}), start, grids)
+            out[name] = coordinate_search(peer_cost(name, {}), start, grids, passes=2)
             print(f"{name}: {out[name]!r}", flush=True)
         for name, grids in SCALAR_PEER_GRIDS.items():  # one gain for all axes: least total cost
             combos = [dict(zip(grids, c)) for c in np.array(np.meshgrid(*grids.values())).reshape(len(grids), -1)
@@ -331,8 +349,8 @@ def _cosim(task):
     global _SYSTEM
     from . import master
 
-    scenario, seeds, run, oracle_ekf, ssp = task
-    done = _cached(WORK / "cache", scenario, seeds, run)
+    scenario, seeds, run, oracle_ekf, ssp, cache = task
+    done = _cached(cache, scenario, seeds, run)
     if done.exists():  # another study process has run it
         return pickle.loads(done.read_bytes())
     if _SYSTEM is None:
@@ -354,9 +372,9 @@ def _cosim(task):
 def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log=print, order=None,
              rebuild: bool = True) -> dict:
     """Build the system, find the oracles, co-simulate every run, seed pair by seed pair; each result
-    is kept in WORK/cache (a rerun resumes; ``collect`` reads what is there). Returns ``collect``."""
+    is kept in cache_dir() (a rerun resumes; ``collect`` reads what is there). Returns ``collect``."""
     t0 = time.perf_counter()
-    cache = WORK / "cache"
+    cache = cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     ssp = (build.build_system(WORK / "system") if rebuild else WORK / "system" / "ssp") / f"{experiments.DEFAULT}.ssp"
     log(f"system built in {time.perf_counter() - t0:.0f} s")
@@ -366,7 +384,7 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
             (cache / f"oracle_{s}.pickle").write_bytes(pickle.dumps(o))
         oracles = {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios}
         log(f"oracles ({ORACLE_SEEDS} seed pair, chain) at {time.perf_counter() - t0:.0f} s")
-        tasks = [(s, seed, run, oracles[s], ssp) for seed in (order or seeds) for s in scenarios for run in COSIM
+        tasks = [(s, seed, run, oracles[s], ssp, cache) for seed in (order or seeds) for s in scenarios for run in COSIM
                  if not _cached(cache, s, seed, run).exists()]
         for n, _ in enumerate(pool.map(_cosim, tasks), 1):
             if n % 10 == 0 or n == len(tasks):
@@ -374,20 +392,35 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
         jobs = [(s, sd) for s in RAW_BIAS[0] for sd in seeds[:RAW_BIAS[1]] if not _raw_bias_file(cache, s, sd).exists()]
         for job, result in zip(jobs, pool.map(raw_bias, jobs)):
             _raw_bias_file(cache, *job).write_bytes(pickle.dumps(result))
-    return collect(seeds, scenarios)
+    return collect(seeds, scenarios, cache)
 
 
 def _raw_bias_file(cache: Path, scenario: str, seeds) -> Path:
     return cache / f"rawbias_{scenario}_{seeds[0]}_{seeds[1]}.pickle"
 
 
+def cache_dir() -> Path:
+    """WORK/cache/<digest> of the study's settings (scenarios, runs, tunings, grids, seeds) and every
+    source and profile of gyroalign and its components but this file: other code, settings or tunings
+    never read this cache's runs, while the report's code can change (a change to this file's run code
+    itself needs ``rm -r build/study/cache``)."""
+    settings = [SCENARIOS, COSIM, RESTEP, ORACLE_GRIDS, RAW_BIAS, STOP, SKIP, ORACLE_SEEDS, peers.TUNED]
+    h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
+    for root in (Path(__file__).parent, Path(gyroalign_components.__file__).parent):
+        for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".csv") and p.is_file()):
+            if f != Path(__file__):
+                h.update(f.relative_to(root).as_posix().encode() + f.read_bytes())
+    return WORK / "cache" / h.hexdigest()[:16]
+
+
 def _cached(cache: Path, scenario: str, seeds, run: str) -> Path:
     return cache / f"{scenario}_{seeds[0]}_{seeds[1]}_{run}.pickle"
 
 
-def collect(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS)) -> dict:
-    """The cached results of the seed pairs complete for every scenario and run."""
-    cache = WORK / "cache"
+def collect(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), cache: Path | None = None) -> dict:
+    """The cached results (in ``cache``, default cache_dir()) of the seed pairs complete for every
+    scenario and run."""
+    cache = cache or cache_dir()
     done = [sd for sd in seeds if all(_cached(cache, s, sd, r).exists() for s in scenarios for r in COSIM)]
     raw = {"oracles": {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios},
            "scores": {}, "bias": {}, "series": None, "seeds": [tuple(x) for x in done],

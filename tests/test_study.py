@@ -48,3 +48,28 @@ def test_report_has_every_estimator_and_the_targets(norms):
     for label in study.LABELS.values():
         assert label in text
     assert "| bias_kf RMS norm ≤ oracle on every scenario |" in text
+
+
+def test_coordinate_search_finds_each_axis_minimum_and_one_scalar_of_least_total_cost():
+    """Per-axis parameters take each axis's own best grid value; a scalar one the value of least
+    summed cost over the axes (cost: separable quadratics with known minima)."""
+    a_best, s_best = np.array([0.1, 0.3, 0.2]), np.array([1.0, 2.0, 2.5])
+
+    def cost(v):
+        return (np.asarray(v["a"]) - a_best) ** 2 + (v["s"] - s_best) ** 2
+
+    found = study.coordinate_search(cost, {"a": [0.0] * 3, "s": 0.0},
+                                    {"a": [0.0, 0.1, 0.2, 0.3], "s": [0.0, 1.0, 2.0, 3.0]})
+    assert found == {"a": [0.1, 0.3, 0.2], "s": 2.0}
+
+
+def test_coordinate_search_with_a_bound_keeps_to_the_values_whose_every_case_is_within_it():
+    """Two cases per axis: the least total cost breaks the bound in case 2 on axes 1 and 3; axis 2
+    has no value within it and takes its least total cost."""
+    def cost(v):
+        g = np.asarray(v["a"])
+        return np.array([40 * (g - 0.3) ** 2, 0.5 + 2 * g * np.array([1.0, 15.0, 1.0])])  # case 2 grows with g
+
+    grid = {"a": [0.0, 0.1, 0.2, 0.3]}
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid)["a"] == [0.3, 0.0, 0.3]
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, bound=1.0)["a"] == [0.2, 0.0, 0.2]
