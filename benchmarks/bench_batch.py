@@ -16,9 +16,9 @@
   efficiency with each batch's throughput divided by the VM's speed about it (a plain loop alone just
   before and just after it: the speed drifts between the batches of a round); and
   before each round the machine's own ceilings: one plain CPU-bound Python loop alone against two at
-  once (two vCPUs that share a physical core, its caches or its clock slow each other down), and one
-  run as a worker executes it (``batch.execute``) in a plain process alone against two at once (no
-  Dask: what any engine could reach with this workload on this machine);
+  once (two vCPUs that share a physical core, its caches or its clock slow each other down), and a
+  worker's work in a batch (``--runs`` × ``batch.execute``) in a plain process alone against two at
+  once (no Dask: what any engine could reach with this workload on this machine);
 - instead, with ``--monte-carlo N``: an N-run Monte Carlo of the 60 s pitch sine (seeds 1 … N) on the
   default cluster, rows streamed to disk: wall time, throughput, peak memory (RSS) per worker (its own
   section of the report); ``--budget`` stops it after so many minutes (at the end of a 50-run chunk)
@@ -174,12 +174,13 @@ def speed() -> str:
     return f"a 10M-iteration Python loop {spin():.2f} s"
 
 
-def plain_run(run) -> float:
-    """Wall s of ``batch.execute(run)`` in this plain process: what a worker does per run (the system
-    loaded by the first call, which is not timed)."""
+def plain_run(run, n: int = 1) -> float:
+    """Wall s of ``n`` × ``batch.execute(run)`` in this plain process: what a worker does in a batch
+    of n runs (the system loaded by the first call, which is not timed)."""
     batch._system(run)
     t = time.perf_counter()
-    batch.execute(run)
+    for _ in range(n):
+        batch.execute(run)
     return time.perf_counter() - t
 
 
@@ -216,7 +217,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
         [f.result() for f in [pool.submit(plain_run, warm) for _ in range(4)]]  # load in both
         for _ in range(repeat):
             ceil.append(ceiling(pool, spin))
-            ceil_run.append(ceiling(pool, plain_run, one))
+            ceil_run.append(ceiling(pool, plain_run, one, runs))  # as long as a worker's batch
             order = list(setups) if len(ceil) % 2 else list(setups)[::-1]  # drift cancels over two rounds
             for k in order:
                 n, config = setups[k]
@@ -257,8 +258,8 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
     print(f"  the machine's ceiling (a plain CPU-bound Python loop, 1 process alone / 2 at once): "
           f"{spread(ceil, '{:.0f}')} %; the batch's efficiency / the ceiling: "
           f"{spread([100 * e / c for e, c in zip(eff, ceil)], '{:.0f}')} %")
-    print(f"  plain processes (batch.execute of one {stop_time:g} s run, a worker's work, 1 process alone / 2 at "
-          f"once, no Dask): {spread(ceil_run, '{:.0f}')} %; the batch's efficiency / theirs: "
+    print(f"  plain processes ({runs} × batch.execute of one {stop_time:g} s run, a worker's work in a batch, 1 "
+          f"process alone / 2 at once, no Dask): {spread(ceil_run, '{:.0f}')} %; the batch's efficiency / theirs: "
           f"{spread([100 * e / c for e, c in zip(eff, ceil_run)], '{:.0f}')} %")
 
 

@@ -147,6 +147,7 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
     for exp in map(str, exps):
         with master.System(exp) as s:
             known, guids, ssp = s.parameter_names(), s.guids, str(s.ssp.resolve())
+            _CONNECTORS[ssp] = tuple(sorted(guids.items())), s.connector_names()
         names = expand(pts[0], known)
         scalars = [n for ns in names.values() for n in ns] + (list(SEEDS) if seeds is not None else [])
         twice = sorted({n for n in scalars if scalars.count(n) > 1})
@@ -203,6 +204,7 @@ def parse_seeds(text: str) -> list[int]:
 # ---- one run, on a worker ------------------------------------------------------------------------
 
 _SYSTEMS: dict = {}  # .ssp path -> master.System: this process's loaded systems, kept across runs
+_CONNECTORS: dict = {}  # .ssp path -> (its FMUs' GUIDs, its connector names), from plan
 
 
 def _system(run: Run) -> master.System:
@@ -409,9 +411,11 @@ def check_signals(runs: list[Run], signals: list[str]) -> list[str]:
     """The scalar connector names ``signals`` ask for (``name[*]``: every element), BatchError with
     the close names for one that the runs' systems do not have."""
     names = {}
-    for ssp in dict.fromkeys(r.ssp for r in runs):
-        with master.System(ssp) as s:
-            names.update(expand(signals, s.connector_names(), "signal"))
+    for ssp, guids in dict.fromkeys((r.ssp, r.guids) for r in runs):
+        if _CONNECTORS.get(ssp, (None,))[0] != guids:  # not planned in this process, or rebuilt since
+            with master.System(ssp) as s:
+                _CONNECTORS[ssp] = tuple(sorted(s.guids.items())), s.connector_names()
+        names.update(expand(signals, _CONNECTORS[ssp][1], "signal"))
     return list(dict.fromkeys(n for ns in names.values() for n in ns))
 
 

@@ -529,9 +529,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          f"from the rise of `running` + {SKIP:.0f} s: RMS and max |error| per axis (°), mean over the seed pairs ± "
          "the 95 % t interval; norm = ‖mean RMS‖.", "",
          f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) from `python -m gyroalign.study --tune` "
-         f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (cost per axis: Σ over the "
-         f"scenarios of RMS/RMS_FK). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw; no FK "
-         "lead, no rest/motion or rate-dependent R) is "
+         f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (coordinate search, two "
+         "passes, cost per axis: Σ over the scenarios and pairs of RMS/RMS_FK; bias_kf's values only among those "
+         "never worse than FK on a tuning case). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, "
+         "arw; no FK lead, no rest/motion or rate-dependent R) is "
          f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
@@ -550,17 +551,18 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the faster it moves "
           "(the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it on heave and "
           "the cueing profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz rumble "
-          "and its ramps): the tuning trades them for the sines (tuning pair: the profile 0.0490 → 0.0525°, the yaw "
-          "sine 0.0535 → 0.0348°; gyroalign_components/fuzzy_ekf/README.md).",
+          "and its ramps): the tuning trades them for the sines (tuning pairs: the profile 0.0508 → 0.0542°, the yaw "
+          "sine 0.0559 → 0.0385°; gyroalign_components/fuzzy_ekf/README.md).",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
           "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
           "profile's rumble, the multisine's broadband transmission deflection) leaves it level with the "
           "equally informed filterpy KF and complementary filter; a first- and a second-order (resonant) "
           "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md).",
-          "- FK at rest: bias_kf follows FK there (R = fk_error_rest², a few thousandths of a degree), so the "
-          "ratio is 1.00–1.01: the rest of the gyro weight is what the per-axis tuning kept for the other "
-          "scenarios.",
+          "- FK at rest: bias_kf follows FK there (R = fk_error_rest², 0.0001–0.002°, and the FK lead faded out "
+          "below fk_lead_threshold), so the ratio is 1.000–1.003. The tuning keeps only values that are never "
+          "worse than FK on a tuning case (3 pairs × 9 scenarios, each axis); on the evaluation pairs pitch's "
+          "0.002° at rest (the tuning's choice: the least total cost on the tuning cases) is 0.3 % worse than FK.",
           "- biases: the median |estimate − true| at 30 s is about the gyro's bias instability B: the bias wanders "
           "by about B over its 20 s correlation time, while the filter, referenced to an FK that is off by "
           "0.07–0.1° in motion, averages over tens of seconds; 10 % of a 150 °/h bias (15 °/h) is below that. "

@@ -219,6 +219,14 @@ def test_unknown_names_suggest_the_close_ones(pitch, tmp_path, capsys):
     assert capsys.readouterr().err.count(elements) == 2
 
 
+def test_signal_names_are_checked_on_what_plan_read_without_loading_the_system_again(pitch, monkeypatch):
+    runs = batch.plan(pitch, seeds=[1, 2], stop_time=T)
+    monkeypatch.setattr(batch.master, "System", None)  # any load from here on fails
+    assert batch.check_signals(runs, ["platform.att_true[*]"]) == [f"platform.att_true[{i}]" for i in (1, 2, 3)]
+    with pytest.raises(batch.BatchError, match=re.escape("did you mean platform.att_true[1]")):
+        batch.check_signals(runs, ["platform.att_tru[1]"])
+
+
 def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, monkeypatch):
     """Refused before any run, and no output folder left behind: an output path that is a file or
     cannot be made, a signal no system has, a bad worker count, a scheduler that is not there or has
