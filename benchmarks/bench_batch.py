@@ -158,7 +158,7 @@ def timed_batch(ssp: Path, c, seeds, stop_time: float) -> tuple[float, float, fl
     return wall, cpu, sum(used.values()) - run_threads, table
 
 
-SPIN = 2_000_000  # the loop about each batch: about 0.13 s
+SPIN = 2_000_000  # the loop about each batch: 0.13–0.2 s on this VM
 
 
 def spin(n: int = 10_000_000) -> float:

@@ -198,7 +198,8 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
     """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes;
     cost(params) is (3,) or per case (n, 3); each axis keeps its value of least total cost, a parameter
     whose start is a scalar the one value of least total cost over the axes; with ``bound``, only among
-    the values whose every case is ≤ bound on that axis (all axes for a scalar), where there are any;
+    the values whose every case is ≤ bound on that axis (all axes for a scalar), where there are any,
+    and an axis that the axes' picks together put over the bound, while it was within, keeps its value;
     ``passes`` rounds."""
     best = {k: np.array(v, dtype=float) for k, v in start.items()}
     for _ in range(passes):
@@ -210,7 +211,12 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
             ok = np.ones(total.shape, bool) if bound is None else (trial <= bound).all(axis=1)
             if scalar:
                 ok, total = ok.all(axis=1), total.sum(axis=1)
-            best[name] = np.array(grid)[np.argmin(np.where(ok | ~ok.any(axis=0), total, np.inf), axis=0)]
+            pick = np.array(grid)[np.argmin(np.where(ok | ~ok.any(axis=0), total, np.inf), axis=0)]
+            if bound is not None and not scalar:  # the axes' picks together: an axis they put over the
+                within = (np.atleast_2d(cost({**best, name: pick})) <= bound).all(axis=0)  # bound keeps its value
+                was = (np.atleast_2d(cost(best)) <= bound).all(axis=0)
+                pick = np.where(~within & was, best[name], pick)
+            best[name] = pick
     return {k: v.tolist() for k, v in best.items()}
 
 
@@ -273,7 +279,7 @@ ABLATION = (
     ("+ fk_lead 2.5/3.5/2.5 ms, R constant", True, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
     ("+ fk_error_rest 0.002/0.005/0.002°: two rounds ago", True, LEAD_KF),
     ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05°: last round", True, LAST_KF),
-    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on pitch", True,
+    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True,
      {**LAST_KF, "scale_error": experiments.BEST_KF["scale_error"],
       "fk_error_rate": experiments.BEST_KF["fk_error_rate"]}),
     ("+ fk_error_rest 0.0001/0.002/0.0001°, fk_lead_threshold 0.03°/s: BEST_KF", True, experiments.BEST_KF),
@@ -322,7 +328,9 @@ def tune(workers: int = 2) -> dict:
         out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
             kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
             bound=1.0)}}  # the target: never worse than FK (on the tuning cases)
-        print(f"bias_kf: {out['bias_kf']!r}", flush=True)
+        worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
+        print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {worst.round(4).tolist()}",
+              flush=True)
         fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
             kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS)}
@@ -399,17 +407,26 @@ def _raw_bias_file(cache: Path, scenario: str, seeds) -> Path:
     return cache / f"rawbias_{scenario}_{seeds[0]}_{seeds[1]}.pickle"
 
 
+# the modules of gyroalign the study's runs execute (tests/test_study.py checks them against the imports)
+RUN_MODULES = ("alignment", "bridge", "build", "calibration", "chain", "experiments", "files", "fmu_build", "master",
+               "model_description", "native_loop", "paths", "peers", "result_csv", "scoring", "ssp_build",
+               "ssp_system", "stepping", "system", "units")
+
+
 def cache_dir() -> Path:
-    """WORK/cache/<digest> of the study's settings (scenarios, runs, tunings, grids, seeds) and every
-    source and profile of gyroalign and its components but this file: other code, settings or tunings
-    never read this cache's runs, while the report's code can change (a change to this file's run code
-    itself needs ``rm -r build/study/cache``)."""
-    settings = [SCENARIOS, COSIM, RESTEP, ORACLE_GRIDS, RAW_BIAS, STOP, SKIP, ORACLE_SEEDS, peers.TUNED]
+    """WORK/cache/<digest> of the study's settings and of what its runs execute or read: RUN_MODULES,
+    the C shim and the calibrations of gyroalign, the sources and profiles of its components. Another
+    tuning, setting or run code never reads this cache's runs; this file's report code can change (a
+    change to its run functions needs ``rm -r build/study/cache``)."""
+    settings = [SCENARIOS, COSIM, RESTEP, ORACLE_GRIDS, RAW_BIAS, STOP, SKIP, ORACLE_SEEDS, BIAS_TIME, PRIMARY,
+                FIELDS, peers.TUNED]
     h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
-    for root in (Path(__file__).parent, Path(gyroalign_components.__file__).parent):
-        for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".csv") and p.is_file()):
-            if f != Path(__file__):
-                h.update(f.relative_to(root).as_posix().encode() + f.read_bytes())
+    pkg, comp = Path(__file__).parent, Path(gyroalign_components.__file__).parent
+    files = ([pkg / f"{m}.py" for m in RUN_MODULES] + sorted((pkg / "shim").glob("*.[ch]"))
+             + sorted((pkg / "calibrations").glob("*.ssv"))
+             + sorted(f for f in comp.rglob("*") if f.suffix in (".py", ".csv") and "__pycache__" not in f.parts))
+    for f in files:
+        h.update(f.relative_to(pkg.parent).as_posix().encode() + f.read_bytes())
     return WORK / "cache" / h.hexdigest()[:16]
 
 
@@ -421,6 +438,9 @@ def collect(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), cache: Path | None = N
     """The cached results (in ``cache``, default cache_dir()) of the seed pairs complete for every
     scenario and run."""
     cache = cache or cache_dir()
+    if not (cache / f"oracle_{scenarios[0]}.pickle").exists():
+        raise FileNotFoundError(f"no study runs for this code, these settings and tunings in {cache}: run "
+                                "`python -m gyroalign.study` (without --report-only)")
     done = [sd for sd in seeds if all(_cached(cache, s, sd, r).exists() for s in scenarios for r in COSIM)]
     raw = {"oracles": {s: pickle.loads((cache / f"oracle_{s}.pickle").read_bytes()) for s in scenarios},
            "scores": {}, "bias": {}, "series": None, "seeds": [tuple(x) for x in done],
@@ -560,9 +580,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "equally informed filterpy KF and complementary filter; a first- and a second-order (resonant) "
           "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md).",
           "- FK at rest: bias_kf follows FK there (R = fk_error_rest², 0.0001–0.002°, and the FK lead faded out "
-          "below fk_lead_threshold), so the ratio is 1.000–1.003. The tuning keeps only values that are never "
-          "worse than FK on a tuning case (3 pairs × 9 scenarios, each axis); on the evaluation pairs pitch's "
-          "0.002° at rest (the tuning's choice: the least total cost on the tuning cases) is 0.3 % worse than FK.",
+          "below fk_lead_threshold), so the ratio is 1.000–1.003. The tuning searches among values never worse "
+          "than FK on a tuning case (3 pairs × 9 scenarios, each axis) where there are any, and ends at 1.0005 × "
+          "FK on pitch at rest there; on the evaluation pairs pitch's 0.002° at rest (the least total cost on the "
+          "tuning cases) is 0.3 % worse than FK.",
           "- biases: the median |estimate − true| at 30 s is about the gyro's bias instability B: the bias wanders "
           "by about B over its 20 s correlation time, while the filter, referenced to an FK that is off by "
           "0.07–0.1° in motion, averages over tens of seconds; 10 % of a 150 °/h bias (15 °/h) is below that. "
@@ -653,7 +674,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     seeds, scenarios = EVAL_SEEDS[:args.seeds], tuple(args.scenarios)
     if args.report_only:
-        raw = collect(seeds, scenarios)
+        try:
+            raw = collect(seeds, scenarios)
+        except FileNotFoundError as e:
+            print(e, file=sys.stderr)
+            return 2
     else:
         raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True),
                        order=seeds[::-1] if args.reverse else None, rebuild=not args.reuse_build)

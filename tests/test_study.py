@@ -2,6 +2,9 @@
 non-periodic motions, 30 s through the chain (the co-simulation's cores, bit for bit)."""
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -73,3 +76,28 @@ def test_coordinate_search_with_a_bound_keeps_to_the_values_whose_every_case_is_
     grid = {"a": [0.0, 0.1, 0.2, 0.3]}
     assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid)["a"] == [0.3, 0.0, 0.3]
     assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, bound=1.0)["a"] == [0.2, 0.0, 0.2]
+
+
+def test_the_run_cache_is_keyed_by_the_tunings_and_covers_every_module_the_runs_import(monkeypatch):
+    """Another tuning gets another cache folder; RUN_MODULES holds every gyroalign module that the
+    study and the master import (but the study itself and the progress bars)."""
+    first = study.cache_dir()
+    assert study.cache_dir() == first
+    monkeypatch.setitem(study.peers.TUNED["madgwick"], "gain", 0.02)
+    assert study.cache_dir() != first
+    code = ("import sys, gyroalign.study, gyroalign.master; "
+            "print(' '.join(m for m in sys.modules if m.startswith('gyroalign.')))")
+    imported = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert {m.split(".")[1] for m in imported.split()} - set(study.RUN_MODULES) == {"study", "progress", "shim"}
+
+
+def test_coordinate_search_with_a_bound_keeps_an_axis_that_the_picks_together_put_over_it():
+    """Axis 1's cost couples to axis 2's value: trying a value on all axes at once, axis 1 is best at
+    1 and within the bound, but with axis 2 at its own pick 0 it goes over: it keeps its start."""
+    def cost(v):
+        a = np.asarray(v["a"])
+        return np.array([[1 - 0.5 * a[0] + 0.6 * a[0] * (1 - a[1]), 1 + 0.1 * a[1], 1.0]])
+
+    grid = {"a": [0.0, 1.0]}
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid)["a"] == [1.0, 0.0, 0.0]
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, bound=1.0)["a"] == [0.0, 0.0, 0.0]
