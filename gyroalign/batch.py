@@ -147,7 +147,8 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
     for exp in map(str, exps):
         with master.System(exp) as s:
             known, guids, ssp = s.parameter_names(), s.guids, str(s.ssp.resolve())
-            _CONNECTORS[ssp] = tuple(sorted(guids.items())), s.connector_names()
+            guid_key = tuple(sorted(guids.items()))
+            _CONNECTORS[ssp] = guid_key, s.connector_names()
         names = expand(pts[0], known)
         scalars = [n for ns in names.values() for n in ns] + (list(SEEDS) if seeds is not None else [])
         twice = sorted({n for n in scalars if scalars.count(n) > 1})
@@ -159,7 +160,7 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
                 values.update(zip(SEEDS, sd or ()))
                 key = run_key(exp, values, stop_time, master_name, guids)
                 runs.append(Run(exp, tuple(pt.items()), sd, stop_time, master_name, tuple(values.items()),
-                                tuple(sorted(guids.items())), key, ssp))
+                                guid_key, key, ssp))
     seen = set()
     for r in runs:
         if r.key in seen:

@@ -202,6 +202,7 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
     and an axis that the axes' picks together put over the bound, while it was within, keeps its value;
     ``passes`` rounds."""
     best = {k: np.array(v, dtype=float) for k, v in start.items()}
+    here = None  # cost(best) (case, axis), when known: the bound's check
     for _ in range(passes):
         for name, grid in grids.items():
             scalar = best[name].ndim == 0
@@ -211,11 +212,16 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
             ok = np.ones(total.shape, bool) if bound is None else (trial <= bound).all(axis=1)
             if scalar:
                 ok, total = ok.all(axis=1), total.sum(axis=1)
-            pick = np.array(grid)[np.argmin(np.where(ok | ~ok.any(axis=0), total, np.inf), axis=0)]
-            if bound is not None and not scalar:  # the axes' picks together: an axis they put over the
-                within = (np.atleast_2d(cost({**best, name: pick})) <= bound).all(axis=0)  # bound keeps its value
-                was = (np.atleast_2d(cost(best)) <= bound).all(axis=0)
-                pick = np.where(~within & was, best[name], pick)
+            i = np.argmin(np.where(ok | ~ok.any(axis=0), total, np.inf), axis=0)
+            pick = np.array(grid)[i]
+            if bound is not None and scalar:
+                here = trial[i]
+            elif bound is not None:  # the axes' picks together: an axis they put over the bound keeps its value
+                together = np.atleast_2d(cost({**best, name: pick}))
+                here = np.atleast_2d(cost(best)) if here is None else here
+                keep = ~(together <= bound).all(axis=0) & (here <= bound).all(axis=0)
+                pick = np.where(keep, best[name], pick)
+                here = None if keep.any() else together
             best[name] = pick
     return {k: v.tolist() for k, v in best.items()}
 
