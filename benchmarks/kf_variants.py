@@ -22,15 +22,11 @@ from gyroalign import experiments, study
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "fk_lead_threshold 0.1°/s, fk_error_rest 0.0001°": {"fk_lead_threshold": 0.1 * DEG,
-                                                         "fk_error_rest": [1e-4 * DEG] * 3},
-    "fk_error_rest 0.0001° alone": {"fk_error_rest": [1e-4 * DEG] * 3},
+    "fk_error_rest 0.0001/0.002/0.0001° (last round's)": {"fk_error_rest": [1e-4 * DEG, 2e-3 * DEG, 1e-4 * DEG]},
+    "fk_error_rest 0.0001°": {"fk_error_rest": [1e-4 * DEG] * 3},
+    "fk_lead_threshold 0.1°/s": {"fk_lead_threshold": 0.1 * DEG},
+    "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},
-    "scale_error 0.03/0.01/0.01, fk_error_rate 0.008/0.008/0.012": {"scale_error": [0.03, 0.01, 0.01],
-                                                                    "fk_error_rate": [0.008, 0.008, 0.012]},
-    "the same, fk_lead_threshold 0.1°/s, fk_error_rest 0.0001°": {
-        "scale_error": [0.03, 0.01, 0.01], "fk_error_rate": [0.008, 0.008, 0.012], "fk_lead_threshold": 0.1 * DEG,
-        "fk_error_rest": [1e-4 * DEG] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
 }
 

@@ -8,8 +8,9 @@ results/estimators.png.
 
 Procedure:
 - Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
-  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK; the printed values are
-  frozen in experiments.BEST_KF, ADAPTIVE_KF and peers.TUNED. The evaluation seeds never enter.
+  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK (bias_kf's R at rest is
+  measured instead: fk_rest_error); the printed values are frozen in experiments.BEST_KF,
+  ADAPTIVE_KF and peers.TUNED. The evaluation seeds never enter.
 - Oracle: the fixed-Q/R bias filter (bias_kf, no shaping state) searched the same way per scenario
   against the truth, on the first ORACLE_SEEDS evaluation pairs through the chain (a bound, so it
   may see the evaluation truth), then co-simulated on every evaluation pair like the others.
@@ -50,6 +51,7 @@ TUNE_SEEDS = ((11, 10), (21, 20), (31, 30))  # (gyro, platform): tuning only
 EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
 ORACLE_SEEDS = 1  # the oracle's search uses the first evaluation pair
 BIAS_TIME = 30.0  # s after the rise: the bias check
+EQUAL = 1e-6  # RMS ratios within this of 1 are equal (an estimate that follows FK to rounding)
 RAW_BIAS = (("pitch_sin", "multisine"), 3)  # the bias check on uncompensated rates: scenarios, pairs
 
 # scenario -> MotionProfile parameters; "multisine" takes its phases from the gyro seed
@@ -127,18 +129,52 @@ def score_of(r, est: np.ndarray):
     return s.rms, s.max
 
 
-def bias_check(r) -> tuple[np.ndarray, np.ndarray]:
-    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise. True: the rate-independent part
-    of the error of the rate the filter sees, e = rate_comp − rate_true ≈ b + A·ω + C·ω̇ (scale factor,
-    misalignment, lag), least squares over ±5 s around that time."""
+def bias_check(r, params: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise of run r with ``params``. True:
+    the rate-independent part of the error of the rate the filter sees, e = rate_comp − rate_true ≈
+    b + A·ω + C·ω̇ (scale factor, misalignment, lag), least squares over ±1 s about that time, with
+    the gyro and the compensator re-stepped on the run's truth without the gyro's white noise, EMI
+    and A/D steps (CLEAN_GYRO) and with the static bias the run's rest window measured: the same
+    draws, so the same bias instability and random walk the run had, without the white noise a
+    window average keeps (N/√(2 s) = 127 °/h for N = 0.05 °/√s)."""
     t, k0 = r["time"], scoring.start_index(r)
     tb = t[k0] + BIAS_TIME
-    win = np.abs(t - tb) <= 5.0
+    win = np.abs(t - tb) <= 1.0 + 1e-9
+    comp = dict(params["compensator"])
+    if comp.get("static_mode", "online") == "online":  # the bias the run's rest window measured, noise and all
+        comp.update(static_mode="offline", bias_offline=vec(r, "compensator.bias_static")[np.searchsorted(t, tb)])
+    clean = chain.rerun(r, {**params, "gyro": {**params["gyro"], **CLEAN_GYRO}, "compensator": comp},
+                        ("gyro", "compensator", "fuzzy_ekf"))
     w = vec(r, "platform.rate_true")
     X = np.column_stack([np.ones(len(t)), w, np.gradient(w, t, axis=0)])[win]
-    e = (vec(r, "compensator.rate_comp") - w)[win]
+    e = (vec(clean, "compensator.rate_comp") - w)[win]
     true = np.linalg.lstsq(X, e, rcond=None)[0][0]
     return vec(r, "fuzzy_ekf.bias_est")[np.searchsorted(t, tb)], true
+
+
+CLEAN_GYRO = {"arw": [0.0] * 3, "emi_amplitude": [0.0] * 3, "adc_bits": 32}
+"""The gyro's settings for the true bias: no white rate noise, no EMI tone, A/D steps of 1 nV."""
+
+
+def bias_bound(arw, bias_instability, corr_time, rrw, dt: float = DT) -> np.ndarray:
+    """Per axis, the steady-state SD of the best causal estimate of the gyro's bias when the attitude
+    is known exactly (a lower bound for any filter referenced to FK): the Kalman filter of
+    s_k = [g_k, r_k], g Gauss-Markov (σ_B = B/C_GM, φ = exp(−T/τ_B)), r rate random walk K,
+        s_k+1 = diag(φ, 1)·s_k + w_k,  Q = diag(σ_B²(1 − φ²), K²T),
+        m_k = [1 1]·s_k + v_k,          R = N²/T                (the rate error, white noise N),
+    P⁻ from the discrete Riccati equation, P = P⁻ − P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹HP⁻, SD = √(H P Hᵀ)."""
+    from scipy.linalg import solve_discrete_are
+
+    from gyroalign_components.gyro.noise import C_GM
+    out = []
+    for n, b, tau, k in zip(arw, bias_instability, corr_time, rrw):
+        phi = math.exp(-dt / tau)
+        F, H = np.diag([phi, 1.0]), np.ones((1, 2))
+        Q, R = np.diag([(b / C_GM) ** 2 * (1 - phi**2), k * k * dt]), np.array([[n * n / dt]])
+        P = solve_discrete_are(F.T, H.T, Q, R)
+        P = P - P @ H.T @ np.linalg.inv(H @ P @ H.T + R) @ H @ P
+        out.append(math.sqrt((H @ P @ H.T)[0, 0]))
+    return np.array(out)
 
 
 def scores(r, run: str, oracle_ekf: dict | None) -> dict:
@@ -168,7 +204,7 @@ def raw_bias(args) -> tuple:
     p = parameters(scenario, seeds, "bias_kf")
     p["compensator"] = {"static_mode": "off"}
     p["fuzzy_ekf"] = {**p["fuzzy_ekf"], "bias_sigma0": [1.0 * DEG] * 3}
-    return bias_check(chain.run_chain(p, STOP))
+    return bias_check(chain.run_chain(p, STOP), p)
 
 
 # -- tuning and the oracle (chain) ---------------------------------------------------------------------
@@ -230,9 +266,8 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
                 "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
 # the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
-# at rest and the scale-factor uncertainty (none on a data sheet) are tuned
+# the scale-factor uncertainty (none on a data sheet) are tuned, its error at rest measured (fk_rest_error)
 KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)],
-            "fk_error_rest": [x * DEG for x in (0.0001, 0.0005, 0.002, 0.005, 0.01, 0.02)],
             "scale_error": [0.0, 0.01, 0.03], "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016],
             "fk_lead_threshold": [x * DEG for x in (0.0, 0.03, 0.1, 0.3)]}  # a scalar: one threshold on |ω|
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
@@ -288,7 +323,8 @@ ABLATION = (
     ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True,
      {**LAST_KF, "scale_error": experiments.BEST_KF["scale_error"],
       "fk_error_rate": experiments.BEST_KF["fk_error_rate"]}),
-    ("+ fk_error_rest 0.0001/0.002/0.0001°, fk_lead_threshold 0.03°/s: BEST_KF", True, experiments.BEST_KF),
+    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error): BEST_KF", True,
+     experiments.BEST_KF),
     ("BEST_KF without the alignment", False, experiments.BEST_KF),
 )
 
@@ -313,10 +349,21 @@ def ablation(workers: int = 2) -> str:
     return "\n".join(rows)
 
 
+def fk_rest_error(bases) -> list[float]:
+    """The FK's white attitude error at rest, per axis: the largest SD about its mean of att_fk − att_true
+    from the rise of ``running`` over the rest records ``bases``, at least fk_error_rest's minimum (at rest
+    the FK is off by a constant, its geometry offset: the SD is 1e-16 rad, rounding)."""
+    low = system.port("fuzzy_ekf", "fk_error_rest").min
+    sd = np.max([(vec(b, "platform.att_fk") - vec(b, "platform.att_true"))[scoring.start_index(b):].std(axis=0)
+                 for b in bases], axis=0)
+    return np.maximum(sd, low).tolist()
+
+
 def tune(workers: int = 2) -> dict:
     """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
     peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs; bias_kf's values only
-    among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK)."""
+    among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
+    its fk_error_rest measured (fk_rest_error), not searched."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -331,8 +378,10 @@ def tune(workers: int = 2) -> dict:
         def peer_cost(name, fixed):
             return lambda v: np.array(pool.map(_peer_task, [(i, name, {**fixed, **v}) for i in range(n)])) / fk
 
-        out = {"bias_kf": {"filter": "bias_kf", **coordinate_search(
-            kf_cost({"filter": "bias_kf"}), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
+        rest = {"filter": "bias_kf", "fk_error_rest": fk_rest_error([b for (s, _), b in zip(keys, _BASES)
+                                                                      if s == "rest"])}
+        out = {"bias_kf": {**rest, **coordinate_search(
+            kf_cost(rest), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
             bound=1.0)}}  # the target: never worse than FK (on the tuning cases)
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
         print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {worst.round(4).tolist()}",
@@ -370,14 +419,14 @@ def _cosim(task):
     if _SYSTEM is None:
         _SYSTEM = master.System(ssp)
     rec = (["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
-           + [f"fuzzy_ekf.{n}" for n in system.core_class("fuzzy_ekf").output_names()])
+           + [f"{c}.{n}" for c in ("gyro", "compensator", "fuzzy_ekf") for n in system.core_class(c).output_names()])
     r = _SYSTEM.simulate(STOP, record=sorted(set(rec)), parameters=flat(parameters(scenario, seeds, run)),
                          progress=False)
     series = None
     if run == "bias_kf" and tuple(seeds) == EVAL_SEEDS[0] and scenario == "profile":
         series = {f: vec(r, f) for f in ("platform.att_true", "platform.att_fk", "fuzzy_ekf.att_est")}
         series["time"] = r["time"]
-    bias = bias_check(r) if run == "bias_kf" else None
+    bias = bias_check(r, parameters(scenario, seeds, run)) if run == "bias_kf" else None
     result = (scenario, tuple(seeds), run), scores(r, run, oracle_ekf), bias, series
     atomic_write(done, pickle.dumps(result))
     return result
@@ -509,9 +558,9 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
                  ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items())))
     worse = [(s, ax, stats[(s, best)]["rms"][i] / stats[(s, "fk")]["rms"][i])
              for s in sc for i, ax in enumerate(("roll", "pitch", "yaw"))]
-    bad = [w for w in worse if w[2] > 1.0]
-    rows.append((f"{best} never worse than FK on any axis", not bad,
-                 "worst " + ", ".join(f"{s} {ax} {v:.3f}" for s, ax, v in sorted(worse, key=lambda w: -w[2])[:4])))
+    bad = [w for w in worse if w[2] > 1.0 + EQUAL]
+    rows.append((f"{best} never worse than FK on any axis (RMS / RMS_FK ≤ 1 + {EQUAL:.0e})", not bad,
+                 "worst " + ", ".join(f"{s} {ax} {v:.6f}" for s, ax, v in sorted(worse, key=lambda w: -w[2])[:4])))
     half = [s for s in ("multisine", "profile") if s in sc]
     r_th = {s: stats[(s, best)]["norm"] / stats[(s, "fuzzy_ekf")]["norm"] for s in half}
     rows.append((f"{best} ≤ 0.5 × thesis fuzzy EKF on multisine and the profile", all(v <= 0.5 for v in r_th.values()),
@@ -521,19 +570,27 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
     big = [(e, t) for e, t in checks for i in range(3) if abs(t[i]) > 3 * bi]
     errs = np.array([abs(e[i] - t[i]) / abs(t[i]) for e, t in checks for i in range(3) if abs(t[i]) > 3 * bi])
     all_err = np.array([abs(e - t) for e, t in checks]) / DEG * 3600.0  # °/h
+    sd = bias_bound(*(system.port("gyro", n).start for n in ("arw", "bias_instability", "bias_corr_time", "rrw")))
+    sd = float(np.max(sd)) / DEG * 3600.0
     rows.append((f"{best} bias within 10 % {BIAS_TIME:.0f} s after the rise (axes with |bias| > 3B)",
                  bool(errs.size) and bool(np.all(errs <= 0.1)),
                  f"{len(big)} of {3 * len(checks)} axes have |bias| > 3B = {3 * bi / DEG * 3600:.0f} °/h"
                  + (f"; their error median {np.median(errs):.0%}, max {errs.max():.0%}" if errs.size else "")
                  + f"; |estimate − true| over all axes: median {np.median(all_err):.0f} °/h, "
-                   f"95th percentile {np.percentile(all_err, 95):.0f} °/h"))
+                   f"95th percentile {np.percentile(all_err, 95):.0f} °/h, RMS {np.sqrt(np.mean(all_err**2)):.0f} °/h "
+                   f"= {np.sqrt(np.mean(all_err**2)) / sd:.2f} × the bound σ* = {sd:.0f} °/h of an estimator that "
+                   f"knows the attitude exactly (bias_bound); 10 % of |bias| reaches 2σ* only above "
+                   f"{20 * sd:.0f} °/h"))
     if raw.get("raw_bias"):
-        rel = np.array([abs(e[i] - t[i]) / abs(t[i]) for e, t in raw["raw_bias"] for i in range(3)
-                        if abs(t[i]) > 3 * bi])
+        axes = [(abs(e[i] - t[i]) / abs(t[i]), abs(t[i])) for e, t in raw["raw_bias"] for i in range(3)
+                if abs(t[i]) > 3 * bi]
+        rel = np.array([a for a, _ in axes])
+        above = [a for a, b in axes if b > 20 * sd * DEG / 3600.0]
         rows.append((f"the same without static compensation ({', '.join(RAW_BIAS[0])}, {RAW_BIAS[1]} pairs, chain; "
                      "bias_sigma0 = 1 °/s)", bool(rel.size) and bool(np.all(rel <= 0.1)),
                      f"{rel.size} of {3 * len(raw['raw_bias'])} axes have |bias| > 3B; error median "
-                     f"{np.median(rel):.1%}, max {rel.max():.1%}" if rel.size else "no axis above 3B"))
+                     f"{np.median(rel):.1%}, max {rel.max():.1%}; of the {len(above)} axes with |bias| > 20σ*, "
+                     f"{sum(a <= 0.1 for a in above)} within 10 %" if rel.size else "no axis above 3B"))
     return rows
 
 
@@ -584,17 +641,22 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
           "profile's rumble, the multisine's broadband transmission deflection) leaves it level with the "
           "equally informed filterpy KF and complementary filter; a first- and a second-order (resonant) "
-          "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md).",
-          "- FK at rest: bias_kf follows FK there (R = fk_error_rest², 0.0001–0.002°, and the FK lead faded out "
-          "below fk_lead_threshold), so the ratio is 1.000–1.003. The tuning searches among values never worse "
-          "than FK on a tuning case (3 pairs × 9 scenarios, each axis) where there are any, and ends at 1.0005 × "
-          "FK on pitch at rest there; on the evaluation pairs pitch's 0.002° at rest (the least total cost on the "
-          "tuning cases) is 0.3 % worse than FK.",
-          "- biases: the median |estimate − true| at 30 s is about the gyro's bias instability B: the bias wanders "
-          "by about B over its 20 s correlation time, while the filter, referenced to an FK that is off by "
-          "0.07–0.1° in motion, averages over tens of seconds; 10 % of a 150 °/h bias (15 °/h) is below that. "
-          "On uncompensated rates, where the bias is the whole turn-on bias (degrees per second), it is "
-          "recovered to the numbers of the last row."]
+          "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md). "
+          "`python benchmarks/fk_error_regression.py` fits the FK's error on the last 0.27 s of the FK's and the "
+          "gyro's signals (a causal linear filter, trained on other seed pairs): it is level with bias_kf, better on "
+          "some pairs and worse on others, so that linear model of those signals does not give the margin either.",
+          "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
+          "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error), and with the FK "
+          "lead faded out below fk_lead_threshold the estimate is FK to rounding: RMS / RMS_FK within 1e-9 of 1.",
+          "- biases: no causal estimator can meet 10 % on the statically compensated rates. What is left of the "
+          "bias after the rest window's mean is the bias instability (a Gauss-Markov process of SD B/0.617 = 81 °/h, "
+          "τ_B = 20 s) and the rate random walk, seen through the gyro's white noise N = 0.05 °/√s. Even with "
+          "the attitude known exactly (so the rate error itself is measured), the best causal estimate of such a "
+          "bias is off by σ* (the steady-state Kalman filter of that model, bias_bound), while 10 % of a "
+          "150–300 °/h bias is 15–30 °/h. The RMS error over all axes, divided by σ*, says how close "
+          "bias_kf comes to that bound while it is referenced to the FK instead. On uncompensated rates, "
+          "where the bias is the whole turn-on bias (degrees per second), it is recovered to the numbers of "
+          "the last row, which also counts the axes whose bias exceeds 20σ*, where 10 % is 2σ*."]
     L += ["", "![RMS norm per scenario](estimators.png)", "", "## Per axis: RMS and max (°), mean ± 95 % interval", ""]
     for s in sc:
         L += [f"### {s}", "", "| estimator | RMS roll | RMS pitch | RMS yaw | max roll | max pitch | max yaw | "

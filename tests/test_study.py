@@ -101,3 +101,43 @@ def test_coordinate_search_with_a_bound_keeps_an_axis_that_the_picks_together_pu
     grid = {"a": [0.0, 1.0]}
     assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid)["a"] == [1.0, 0.0, 0.0]
     assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, bound=1.0)["a"] == [0.0, 0.0, 0.0]
+
+
+def test_bias_bound_is_the_steady_state_of_the_kalman_recursion_and_the_continuous_wiener_bound():
+    """bias_bound equals the filter's covariance recursion iterated to its steady state; without the
+    random walk it equals the continuous-time bound √(N²(√(1/τ² + 2σ_B²/(τN²)) − 1/τ)), σ_B = B/C_GM,
+    to 0.1 % at T = 10 ms."""
+    from gyroalign_components.gyro.noise import C_GM
+    deg = np.pi / 180
+    N, B, tau, K, T = 0.05 * deg, 50 * deg / 3600, 20.0, 3e-4 * deg, study.DT
+    got = study.bias_bound([N, N], [B, B], [tau, tau], [K, 0.0])
+    phi = float(np.exp(-T / tau))
+    qg, qr, R = (B / C_GM) ** 2 * (1 - phi**2), K * K * T, N * N / T
+    a, b, c = (1 * deg) ** 2, 0.0, (1 * deg) ** 2  # P = [[a, b], [b, c]], H = [1 1]
+    for _ in range(400_000):  # the random walk's mode settles over ~1e5 steps
+        a, b, c = phi * phi * a + qg, phi * b, c + qr  # P⁻ = F P Fᵀ + Q
+        ha, hc = a + b, b + c  # P⁻Hᵀ
+        s = ha + hc + R
+        a, b, c = a - ha * ha / s, b - ha * hc / s, c - hc * hc / s
+    assert np.sqrt(a + 2 * b + c) == pytest.approx(got[0], rel=1e-6)
+    s2 = (B / C_GM) ** 2
+    assert got[1] == pytest.approx(np.sqrt(N * N * (np.sqrt(1 / tau**2 + 2 * s2 / (tau * N * N)) - 1 / tau)), rel=1e-3)
+    assert got[0] > got[1]  # the random walk only adds
+
+
+def test_the_true_bias_of_a_run_without_white_noise_is_its_own_rate_error():
+    """bias_check's truth re-steps the gyro with CLEAN_GYRO and the run's static bias: on a run that
+    already has those settings it is the least-squares fit of the run's own rate error, to 1e-12 rad/s
+    (the same draws, the same static bias, the same window)."""
+    p = study.parameters("pitch_sin", SEEDS, "bias_kf")
+    p["gyro"].update(study.CLEAN_GYRO)
+    r = study.chain.run_chain(p, study.BIAS_TIME + 12.0)
+    _, true = study.bias_check(r, p)
+    t = r["time"]
+    tb = t[study.scoring.start_index(r)] + study.BIAS_TIME
+    win = np.abs(t - tb) <= 1.0 + 1e-9
+    w = study.vec(r, "platform.rate_true")
+    X = np.column_stack([np.ones(len(t)), w, np.gradient(w, t, axis=0)])[win]
+    own = np.linalg.lstsq(X, (study.vec(r, "compensator.rate_comp") - w)[win], rcond=None)[0][0]
+    assert np.max(np.abs(true - own)) < 1e-12
+    assert np.max(np.abs(own)) > 1e-5  # a bias there to find (the bias instability, the random walk)
