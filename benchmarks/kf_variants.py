@@ -28,6 +28,7 @@ VARIANTS = {
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
+    "bias_sigma0 50 °/h (the default)": {"bias_sigma0": [50 * DEG / 3600] * 3},
 }
 
 

@@ -47,11 +47,12 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/m
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
 # RRW; the FK's lead, its error in motion and the scale-factor uncertainty per axis frozen from
-# `python -m gyroalign.study --tune` on its tuning seed pairs (results/estimators.md); its error at rest
-# measured there (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
+# `python -m gyroalign.study --tune` on its tuning seed pairs (results/estimators.md); measured there: the
+# FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
+# and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
 BEST_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
-           "fk_error_rest": [1e-9] * 3, "scale_error": [0.03, 0.01, 0.01],
+           "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3, "scale_error": [0.03, 0.01, 0.01],
            "fk_error_rate": [0.008, 0.008, 0.012], "fk_lead_threshold": 0.03 * DEG}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 

@@ -8,8 +8,8 @@ results/estimators.png.
 
 Procedure:
 - Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
-  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK (bias_kf's R at rest is
-  measured instead: fk_rest_error); the printed values are frozen in experiments.BEST_KF,
+  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK (bias_kf's R at rest and its
+  bias prior are measured instead: fk_rest_error, bias_prior); the printed values are frozen in experiments.BEST_KF,
   ADAPTIVE_KF and peers.TUNED. The evaluation seeds never enter.
 - Oracle: the fixed-Q/R bias filter (bias_kf, no shaping state) searched the same way per scenario
   against the truth, on the first ORACLE_SEEDS evaluation pairs through the chain (a bound, so it
@@ -51,6 +51,7 @@ TUNE_SEEDS = ((11, 10), (21, 20), (31, 30))  # (gyro, platform): tuning only
 EVAL_SEEDS = tuple((100 + i, 200 + i) for i in range(20))  # evaluation only
 ORACLE_SEEDS = 1  # the oracle's search uses the first evaluation pair
 BIAS_TIME = 30.0  # s after the rise: the bias check
+BIAS_WINDOW = 1.0  # s either side of it: the true bias's fit
 EQUAL = 1e-6  # RMS ratios within this of 1 are equal (an estimate that follows FK to rounding)
 RAW_BIAS = (("pitch_sin", "multisine"), 3)  # the bias check on uncompensated rates: scenarios, pairs
 
@@ -129,17 +130,17 @@ def score_of(r, est: np.ndarray):
     return s.rms, s.max
 
 
-def bias_check(r, params: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(estimated, true) gyro bias per axis BIAS_TIME s after the rise of run r with ``params``. True:
+def bias_check(r, params: dict, after: float = BIAS_TIME) -> tuple[np.ndarray, np.ndarray]:
+    """(estimated, true) gyro bias per axis ``after`` s after the rise of run r with ``params``. True:
     the rate-independent part of the error of the rate the filter sees, e = rate_comp − rate_true ≈
-    b + A·ω + C·ω̇ (scale factor, misalignment, lag), least squares over ±1 s about that time, with
+    b + A·ω + C·ω̇ (scale factor, misalignment, lag), least squares over ±BIAS_WINDOW about that time, with
     the gyro and the compensator re-stepped on the run's truth without the gyro's white noise, EMI
     and A/D steps (CLEAN_GYRO) and with the static bias the run's rest window measured: the same
     draws, so the same bias instability and random walk the run had, without the white noise a
     window average keeps (N/√(2 s) = 127 °/h for N = 0.05 °/√s)."""
     t, k0 = r["time"], scoring.start_index(r)
-    tb = t[k0] + BIAS_TIME
-    win = np.abs(t - tb) <= 1.0 + 1e-9
+    tb = t[k0] + after
+    win = np.abs(t - tb) <= BIAS_WINDOW + 1e-9
     comp = dict(params["compensator"])
     if comp.get("static_mode", "online") == "online":  # the bias the run's rest window measured, noise and all
         comp.update(static_mode="offline", bias_offline=vec(r, "compensator.bias_static")[np.searchsorted(t, tb)])
@@ -323,8 +324,9 @@ ABLATION = (
     ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True,
      {**LAST_KF, "scale_error": experiments.BEST_KF["scale_error"],
       "fk_error_rate": experiments.BEST_KF["fk_error_rate"]}),
-    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error): BEST_KF", True,
-     experiments.BEST_KF),
+    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", True,
+     {k: v for k, v in experiments.BEST_KF.items() if k != "bias_sigma0"}),
+    ("+ bias_sigma0 129.6 °/h (bias_prior): BEST_KF", True, experiments.BEST_KF),
     ("BEST_KF without the alignment", False, experiments.BEST_KF),
 )
 
@@ -352,18 +354,26 @@ def ablation(workers: int = 2) -> str:
 def fk_rest_error(bases) -> list[float]:
     """The FK's white attitude error at rest, per axis: the largest SD about its mean of att_fk − att_true
     from the rise of ``running`` over the rest records ``bases``, at least fk_error_rest's minimum (at rest
-    the FK is off by a constant, its geometry offset: the SD is 1e-16 rad, rounding)."""
+    the FK is off by a constant, its geometry offset: the SD is 2e-16 rad, rounding)."""
     low = system.port("fuzzy_ekf", "fk_error_rest").min
     sd = np.max([(vec(b, "platform.att_fk") - vec(b, "platform.att_true"))[scoring.start_index(b):].std(axis=0)
                  for b in bases], axis=0)
     return np.maximum(sd, low).tolist()
 
 
+def bias_prior(keys, bases) -> list[float]:
+    """The bias left at the rise of ``running`` by the static compensation, per axis: the RMS over the
+    records ``bases`` of the (scenario, seeds) ``keys`` and over the axes of bias_check's true bias
+    BIAS_WINDOW after the rise (its fit window starts at the rise): bias_kf's bias_sigma0."""
+    true = [bias_check(b, parameters(s, seeds, "bias_kf"), after=BIAS_WINDOW)[1] for (s, seeds), b in zip(keys, bases)]
+    return [float(np.sqrt(np.mean(np.square(true))))] * 3
+
+
 def tune(workers: int = 2) -> dict:
     """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
     peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs; bias_kf's values only
     among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
-    its fk_error_rest measured (fk_rest_error), not searched."""
+    its fk_error_rest (fk_rest_error) and bias_sigma0 (bias_prior) measured, not searched."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -379,12 +389,13 @@ def tune(workers: int = 2) -> dict:
             return lambda v: np.array(pool.map(_peer_task, [(i, name, {**fixed, **v}) for i in range(n)])) / fk
 
         rest = {"filter": "bias_kf", "fk_error_rest": fk_rest_error([b for (s, _), b in zip(keys, _BASES)
-                                                                      if s == "rest"])}
+                                                                      if s == "rest"]),
+                "bias_sigma0": bias_prior(keys, _BASES)}
         out = {"bias_kf": {**rest, **coordinate_search(
             kf_cost(rest), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
-            bound=1.0)}}  # the target: never worse than FK (on the tuning cases)
+            bound=1.0 + EQUAL)}}  # the target: never worse than FK (on the tuning cases)
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
-        print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {worst.round(4).tolist()}",
+        print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {[f'{v:.6f}' for v in worst]}",
               flush=True)
         fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
@@ -473,8 +484,8 @@ def cache_dir() -> Path:
     the C shim and the calibrations of gyroalign, the sources and profiles of its components. Another
     tuning, setting or run code never reads this cache's runs; this file's report code can change (a
     change to its run functions needs ``rm -r build/study/cache``)."""
-    settings = [SCENARIOS, COSIM, RESTEP, ORACLE_GRIDS, RAW_BIAS, STOP, SKIP, ORACLE_SEEDS, BIAS_TIME, PRIMARY,
-                FIELDS, peers.TUNED]
+    settings = [SCENARIOS, COSIM, RESTEP, ORACLE_GRIDS, RAW_BIAS, STOP, SKIP, ORACLE_SEEDS, BIAS_TIME, BIAS_WINDOW,
+                CLEAN_GYRO, PRIMARY, FIELDS, peers.TUNED]
     h = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     pkg, comp = Path(__file__).parent, Path(gyroalign_components.__file__).parent
     files = ([pkg / f"{m}.py" for m in RUN_MODULES] + sorted((pkg / "shim").glob("*.[ch]"))
@@ -652,10 +663,11 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "bias after the rest window's mean is the bias instability (a Gauss-Markov process of SD B/0.617 = 81 °/h, "
           "τ_B = 20 s) and the rate random walk, seen through the gyro's white noise N = 0.05 °/√s. Even with "
           "the attitude known exactly (so the rate error itself is measured), the best causal estimate of such a "
-          "bias is off by σ* (the steady-state Kalman filter of that model, bias_bound), while 10 % of a "
+          "bias is off by σ* (the steady-state Kalman filter of that model, bias_bound; 30 s after the rise, with "
+          "the residual turn-on bias still being learned, the floor is higher), while 10 % of a "
           "150–300 °/h bias is 15–30 °/h. The RMS error over all axes, divided by σ*, says how close "
           "bias_kf comes to that bound while it is referenced to the FK instead. On uncompensated rates, "
-          "where the bias is the whole turn-on bias (degrees per second), it is recovered to the numbers of "
+          "where the bias is the whole turn-on bias (tenths of a degree per second), it is recovered to the numbers of "
           "the last row, which also counts the axes whose bias exceeds 20σ*, where 10 % is 2σ*."]
     L += ["", "![RMS norm per scenario](estimators.png)", "", "## Per axis: RMS and max (°), mean ± 95 % interval", ""]
     for s in sc:

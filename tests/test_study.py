@@ -125,19 +125,27 @@ def test_bias_bound_is_the_steady_state_of_the_kalman_recursion_and_the_continuo
     assert got[0] > got[1]  # the random walk only adds
 
 
-def test_the_true_bias_of_a_run_without_white_noise_is_its_own_rate_error():
-    """bias_check's truth re-steps the gyro with CLEAN_GYRO and the run's static bias: on a run that
-    already has those settings it is the least-squares fit of the run's own rate error, to 1e-12 rad/s
-    (the same draws, the same static bias, the same window)."""
-    p = study.parameters("pitch_sin", SEEDS, "bias_kf")
-    p["gyro"].update(study.CLEAN_GYRO)
-    r = study.chain.run_chain(p, study.BIAS_TIME + 12.0)
-    _, true = study.bias_check(r, p)
-    t = r["time"]
-    tb = t[study.scoring.start_index(r)] + study.BIAS_TIME
-    win = np.abs(t - tb) <= 1.0 + 1e-9
-    w = study.vec(r, "platform.rate_true")
-    X = np.column_stack([np.ones(len(t)), w, np.gradient(w, t, axis=0)])[win]
-    own = np.linalg.lstsq(X, (study.vec(r, "compensator.rate_comp") - w)[win], rcond=None)[0][0]
-    assert np.max(np.abs(true - own)) < 1e-12
-    assert np.max(np.abs(own)) > 1e-5  # a bias there to find (the bias instability, the random walk)
+def test_the_true_bias_does_not_see_the_white_noise_only_the_static_bias_it_left():
+    """bias_check's truth re-steps the gyro without its white noise (CLEAN_GYRO, the same draws) and with
+    the run's own static bias b_s: two runs of the same seeds, one with twice the ARW, differ in their
+    truths by exactly what their static biases differ by, aligned, A·(b_s2 − b_s1) (1e-12 rad/s). It
+    fails if the rerun kept the white noise, drew other numbers, or used another static bias."""
+    truths, static = [], []
+    for k in (1.0, 2.0):
+        p = study.parameters("pitch_sin", SEEDS, "bias_kf")
+        p["gyro"]["arw"] = [k * a for a in study.system.port("gyro", "arw").start]
+        r = study.chain.run_chain(p, study.BIAS_TIME + 12.0)
+        truths.append(study.bias_check(r, p)[1])
+        static.append(study.vec(r, "compensator.bias_static")[-1])
+    A = np.asarray(study.experiments.BEST_COMPENSATOR["align_matrix"])
+    assert np.max(np.abs(static[1] - static[0])) > 1e-5  # the white noise moved the static bias
+    assert np.max(np.abs((truths[0] - truths[1]) - A @ (static[1] - static[0]))) < 1e-12
+
+
+def test_the_fk_is_constant_at_rest_so_its_measured_error_there_is_the_parameter_minimum():
+    """fk_rest_error on a rest run: the FK's error about its mean is rounding (< 1e-15 rad), so bias_kf's R
+    at rest is fk_error_rest's minimum on every axis."""
+    r = study.chain.run_chain(study.parameters("rest", SEEDS, "bias_kf"), 20.0)
+    e = study.vec(r, "platform.att_fk") - study.vec(r, "platform.att_true")
+    assert np.max(e[study.scoring.start_index(r):].std(axis=0)) < 1e-15
+    assert study.fk_rest_error([r]) == [study.system.port("fuzzy_ekf", "fk_error_rest").min] * 3
