@@ -3,7 +3,7 @@ share of the variance of e = att_fk − att_true explained by a least-squares fi
 
 Three sets of regressors, each with lags 0, 0.03, …, 0.27 s and a constant:
 - FK: what the estimator has of the pose: the FK's translational velocity and acceleration (pos_fk)
-  and its attitude rate (att_fk), by central differences;
+  and its attitude rate (att_fk);
 - FK + gyro: the same and the compensated gyro rate (rate_comp) and its derivative;
 - command: the same from the motion profile's command (pos_cmd, att_cmd), which the estimator does not
   get: what a model of the platform's response to its command could explain.

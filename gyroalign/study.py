@@ -159,7 +159,7 @@ CLEAN_GYRO = {"arw": [0.0] * 3, "emi_amplitude": [0.0] * 3, "adc_bits": 32}
 
 def bias_bound(arw, bias_instability, corr_time, rrw, dt: float = DT) -> np.ndarray:
     """Per axis, the steady-state SD of the best causal estimate of the gyro's bias when the attitude
-    is known exactly (a lower bound for any filter referenced to FK): the Kalman filter of
+    is known exactly (the floor, in steady state, for a filter referenced to FK): the Kalman filter of
     s_k = [g_k, r_k], g Gauss-Markov (σ_B = B/C_GM, φ = exp(−T/τ_B)), r rate random walk K,
         s_k+1 = diag(φ, 1)·s_k + w_k,  Q = diag(σ_B²(1 − φ²), K²T),
         m_k = [1 1]·s_k + v_k,          R = N²/T                (the rate error, white noise N),
