@@ -22,9 +22,11 @@ from gyroalign import experiments, study
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "fk_error_rest 0.0001/0.002/0.0001° (last round's)": {"fk_error_rest": [1e-4 * DEG, 2e-3 * DEG, 1e-4 * DEG]},
-    "fk_error_rest 0.0001°": {"fk_error_rest": [1e-4 * DEG] * 3},
-    "fk_lead_threshold 0.1°/s": {"fk_lead_threshold": 0.1 * DEG},
+    "the lead through the gyro rate (last round's: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
+        {"fk_delay": [0.0] * 3, "fk_lead": [0.0025, 0.0035, 0.0025], "fk_lead_threshold": 0.03 * DEG,
+         "scale_error": [0.03, 0.01, 0.01]},
+    "fk_delay 5 ms": {"fk_delay": [0.005] * 3},
+    "fk_delay 12 ms": {"fk_delay": [0.012] * 3},
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},

@@ -51,9 +51,9 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/m
 # FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
-BEST_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
-           "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3, "scale_error": [0.03, 0.01, 0.01],
-           "fk_error_rate": [0.008, 0.008, 0.012], "fk_lead_threshold": 0.03 * DEG}
+BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0025, 0.0035, 0.0025], "fk_lead": [0.0] * 3,
+           "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,
+           "scale_error": [0.03, 0.01, 0.03], "fk_error_rate": [0.008, 0.008, 0.012]}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {

@@ -266,11 +266,12 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
 ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
                 "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
-# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead, its error in motion and
-# the scale-factor uncertainty (none on a data sheet) are tuned, its error at rest measured (fk_rest_error)
-KF_GRIDS = {"fk_lead": [0.0, 0.0015, 0.0025, 0.0035], "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)],
-            "scale_error": [0.0, 0.01, 0.03], "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016],
-            "fk_lead_threshold": [x * DEG for x in (0.0, 0.03, 0.1, 0.3)]}  # a scalar: one threshold on |ω|
+# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead (from its own samples,
+# fk_delay, or through the gyro rate, fk_lead), its error in motion and the scale-factor uncertainty (none on a
+# data sheet) are tuned, its error at rest measured (fk_rest_error)
+KF_GRIDS = {"fk_delay": [0.0, 0.0015, 0.0025, 0.0035, 0.005], "fk_lead": [0.0, 0.0015, 0.0025],
+            "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)], "scale_error": [0.0, 0.01, 0.03],
+            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
@@ -312,6 +313,9 @@ PREVIOUS_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * 
 LEAD_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
            "fk_error_rest": [0.002 * DEG, 0.005 * DEG, 0.002 * DEG], "scale_error": [0.0] * 3}
 LAST_KF = {**LEAD_KF, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_error_rate": [0.006, 0.008, 0.012]}
+GYRO_LEAD_KF = {**LAST_KF, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,  # the lead through the gyro
+                "scale_error": [0.03, 0.01, 0.01], "fk_error_rate": [0.008, 0.008, 0.012],
+                "fk_lead_threshold": 0.03 * DEG}
 ABLATION = (
     ("three rounds ago: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
      PREVIOUS_KF),
@@ -322,11 +326,12 @@ ABLATION = (
     ("+ fk_error_rest 0.002/0.005/0.002°: two rounds ago", True, LEAD_KF),
     ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05°: last round", True, LAST_KF),
     ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True,
-     {**LAST_KF, "scale_error": experiments.BEST_KF["scale_error"],
-      "fk_error_rate": experiments.BEST_KF["fk_error_rate"]}),
+     {**LAST_KF, "scale_error": GYRO_LEAD_KF["scale_error"], "fk_error_rate": GYRO_LEAD_KF["fk_error_rate"]}),
     ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", True,
-     {k: v for k, v in experiments.BEST_KF.items() if k != "bias_sigma0"}),
-    ("+ bias_sigma0 129.6 °/h (bias_prior): BEST_KF", True, experiments.BEST_KF),
+     {k: v for k, v in GYRO_LEAD_KF.items() if k != "bias_sigma0"}),
+    ("+ bias_sigma0 129.6 °/h (bias_prior): last round", True, GYRO_LEAD_KF),
+    ("+ the lead from the FK's own samples (fk_delay 2.5/3.5/2.5 ms) in place of through the gyro rate "
+     "(fk_lead), scale_error 0.03 on yaw: BEST_KF", True, experiments.BEST_KF),
     ("BEST_KF without the alignment", False, experiments.BEST_KF),
 )
 
@@ -641,12 +646,13 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
           "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one "
           "frozen tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK "
-          "model pays: the lead on the sines' moving axis, R from rest to motion, and R growing with the rate about "
-          "each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the faster it moves "
-          "(the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it on heave and "
-          "the cueing profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz rumble "
-          "and its ramps): the tuning trades them for the sines (tuning pairs: the profile 0.0508 → 0.0542°, the yaw "
-          "sine 0.0559 → 0.0385°; gyroalign_components/fuzzy_ekf/README.md).",
+          "model pays: the FK's lead (taken out of its own samples, fk_delay), R from rest to motion, and R growing "
+          "with the rate about each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the faster it moves "
+          "(the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it on the cueing "
+          "profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz rumble and its "
+          "ramps): the tuning trades it for the sines (gyroalign_components/fuzzy_ekf/README.md). Heave, above it "
+          "last round with the lead taken through the gyro rate (fk_lead, which carries the parasitic tilts the "
+          "heave excites and the FK does not see into the measurement model), is now level with it.",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
           "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
@@ -657,8 +663,8 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "gyro's signals (a causal linear filter, trained on other seed pairs): it is level with bias_kf, better on "
           "some pairs and worse on others, so that linear model of those signals does not give the margin either.",
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
-          "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error), and with the FK "
-          "lead faded out below fk_lead_threshold the estimate is FK to rounding: RMS / RMS_FK within 1e-9 of 1.",
+          "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error), and the delayed "
+          "FK (fk_delay) is the FK itself there: the estimate is FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
           "- biases: no causal estimator can meet 10 % on the statically compensated rates. What is left of the "
           "bias after the rest window's mean is the bias instability (a Gauss-Markov process of SD B/0.617 = 81 °/h, "
           "τ_B = 20 s) and the rate random walk, seen through the gyro's white noise N = 0.05 °/√s. Even with "

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from gyroalign_components.common.rotation import euler_rate_matrix
+from gyroalign_components.common.rotation import euler_rate_matrix, wrap_angle
 from gyroalign_components.fuzzy_ekf.core import FuzzyEKF
 
 OUT = {n: i for i, n in enumerate(FuzzyEKF.output_names())}
@@ -44,7 +44,8 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
                                  "fk_error_rest": [0.002 * DEG] * 3, "fk_error_rate": [0.006, 0.008, 0.012],
-                                 "fk_lead_threshold": 0.1 * DEG}])
+                                 "fk_lead_threshold": 0.1 * DEG},
+                                {"filter": "bias_kf", "fk_delay": [0.0025, 0.013, 0.0], "fk_error_rate": [0.008] * 3}])
 def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
     """1 h at 0.1 s (36 000 steps), noisy rates and FK, biases drifting: P symmetric to 1e-12 relative,
     every eigenvalue > 0, at every 100th step."""
@@ -83,6 +84,41 @@ def test_fk_lead_is_removed_exactly_on_a_noise_free_run():
             assert np.max(np.abs(y[BIAS] - b)) < 1e-6
     assert np.all(errs[tau[0]] < 1e-8)
     assert np.all(errs[0.0] > 0.3 * tau * np.max(np.abs(w), axis=0))
+
+
+def test_fk_delay_is_removed_exactly_on_a_noise_free_run():
+    """An FK that leads the truth by two steps (z_k = a_{k+2}) and a constant bias: with fk_delay = 2T the
+    update sees z(t − 2T) = a(t), so the attitude is recovered to 1e-8 rad and the bias to 1e-6 rad/s;
+    without, the attitude is off by about 2T·|ȧ|."""
+    T, n = 0.01, 12000
+    b = np.array([0.01, -0.02, 0.005])
+    w, att = motion(n + 2, T)
+    z = att[2:]
+    errs = {}
+    for delay in (2 * T, 0.0):
+        f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, bias_sigma0=[0.05] * 3, fk_delay=[delay] * 3)
+        err = []
+        for k in range(n):
+            y = f.step(k * T, T, np.r_[w[k] + b, z[k], 1.0])
+            err.append(y[EST] - att[k])
+        errs[delay] = np.max(np.abs(err[-2000:]), axis=0)
+        if delay:
+            assert np.max(np.abs(y[BIAS] - b)) < 1e-6
+    assert np.all(errs[2 * T] < 1e-8)
+    assert np.all(errs[0.0] > 0.3 * 2 * T * np.max(np.abs(w), axis=0))
+
+
+def test_fk_delay_interpolates_the_fk_linearly_per_axis_across_the_wrap():
+    """z_d = z(t − d): on ramps (yaw through ±π) exact to 1e-12 rad for fractional and whole-step delays
+    per axis, once d of samples exist; before that the first sample stands for the earlier ones."""
+    T, d = 0.01, np.array([0.0025, 0.013, 0.02])
+    rate = np.array([0.1, -0.2, 3.0])  # rad/s: yaw crosses π within the run
+    kf = FuzzyEKF(filter="bias_kf", fk_delay=d.tolist())._bias_kf(T)
+    start = np.array([0.0, 0.0, 2.9])
+    for k in range(200):
+        out = kf.delayed([wrap_angle(v) for v in start + rate * k * T], wrap_angle)
+        expected = np.array([wrap_angle(v) for v in start + rate * np.maximum(k * T - d, 0.0)])
+        assert np.max(np.abs(np.array([wrap_angle(v) for v in out - expected]))) < 1e-12, k
 
 
 def test_R_is_the_rest_value_at_rest_and_the_motion_value_in_motion():
@@ -157,7 +193,7 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
                                  {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
                                  {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},
-                                 {"fk_lead_threshold": -0.001}])
+                                 {"fk_lead_threshold": -0.001}, {"fk_delay": [-0.001] * 3}, {"fk_delay": [0.2] * 3}])
 def test_bias_filter_parameters_out_of_range_are_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         FuzzyEKF(**bad)

@@ -15,7 +15,11 @@ z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
     H  = ∂h/∂x = [I 0 I] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise
-    y  = wrap(z − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
+    z_d,i = z_i(t − d_i)  (d = fk_delay; linear interpolation        the same lead taken out of the FK's
+            between the FK samples either side)                       own samples instead: it carries
+                                                                      neither the gyro's noise nor the
+                                                                      load's ringing the FK does not see
+    y  = wrap(z_d − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
 R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
 is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
@@ -32,6 +36,7 @@ time τ_B, over one correlation time.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -43,10 +48,10 @@ class BiasKF:
 
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
                  adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest, motion_threshold: float,
-                 motion_time: float, rate_var, lead_threshold: float = 0.0):
+                 motion_time: float, rate_var, lead_threshold: float = 0.0, fk_delay=(0.0, 0.0, 0.0)):
         """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
         (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m,
-        rate_var σ_ω² per axis; lead_threshold m_l."""
+        rate_var σ_ω² per axis; lead_threshold m_l; fk_delay d per axis."""
         self.n_c = 3 if corr_time > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
@@ -77,6 +82,10 @@ class BiasKF:
         self.C = self.R0.copy()
         self.cos_min = cos_min
         self.scale_T = np.asarray(scale_error, dtype=float) * dt
+        steps = np.asarray(fk_delay, dtype=float) / dt  # d/T = j + f: j whole steps back, then f of the next
+        self.delay_j = np.floor(steps).astype(int)
+        self.delay_f = steps - self.delay_j
+        self.z_hist = deque(maxlen=int(self.delay_j.max()) + 2) if steps.any() else None  # newest last
 
     def predict(self, u, T: float) -> bool:
         """x⁻ = f(x, u), P⁻ = F P Fᵀ + Q; returns whether E(a) was limited (|θ| near 90°)."""
@@ -98,9 +107,25 @@ class BiasKF:
         """g·τ_l/T per axis at the motion m² (g = m²/(m² + m_l²), 1 when m_l = 0)."""
         return self.lead_T if self.ml_2 == 0.0 else self.lead_T * (m2 / (m2 + self.ml_2))
 
+    def delayed(self, z, wrap) -> np.ndarray:
+        """z_d = z(t − d) per axis from the FK samples so far (before the first, the first)."""
+        z = np.asarray(z, dtype=float)
+        if self.z_hist is None:
+            return z
+        if not self.z_hist:
+            self.z_hist.extend([z] * self.z_hist.maxlen)
+        self.z_hist.append(z)
+        out = np.empty(3)
+        for i, (j, f) in enumerate(zip(self.delay_j, self.delay_f)):
+            a, b = self.z_hist[-1 - j][i], self.z_hist[-2 - j][i]
+            out[i] = a - f * wrap(a - b)
+        return out
+
     def update(self, z, wrap) -> np.ndarray:
-        """Kalman update with the FK attitude z; returns the innovation y = wrap(z − h(x⁻))."""
+        """Kalman update with the FK attitude z (delayed by d: z_d); returns the innovation
+        y = wrap(z_d − h(x⁻))."""
         x, P = self.x, self.P
+        z = self.delayed(z, wrap)
         m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
         lead = self.lead(m2)
         H = self.H0 + lead[:, None] * self.da_dot_T

@@ -94,6 +94,10 @@ class FuzzyEKF(Core):
         Port("fk_lead_threshold", "parameter", "bias filters: body rate m below which the FK lead fades out, "
              "scaled by m^2/(m^2 + fk_lead_threshold^2) (0: never; at rest the lead adds only fk_lead times the "
              "gyro's noise)", unit="rad/s", start=0.0, display_unit="deg/s", min=0.0, max=10.0),
+        Port("fk_delay", "parameter", "bias filters: time by which the FK attitude leads the true one, taken out "
+             "of the FK's own samples: the update compares the state with att_meas(t - fk_delay), linearly "
+             "interpolated (fk_lead takes it out through the gyro rate instead)", unit="s", start=(0.0,) * 3,
+             min=0.0, max=0.1, **A3),
         Port("fk_error_rest", "parameter", "bias filters: white FK attitude error at rest (1 sigma); R moves from "
              "fk_error_rest^2 at rest to fk_error^2 in motion as m^2/(m^2 + motion_threshold^2)", unit="rad",
              start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
@@ -164,7 +168,7 @@ class FuzzyEKF(Core):
                       p["fk_colour"] ** 2, p["fk_corr_time"], p["scale_error"],
                       p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
                       p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
-                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"])
+                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"])
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
