@@ -10,10 +10,7 @@ A variant that wins here is a candidate for the next ``python -m gyroalign.study
 """
 from __future__ import annotations
 
-import argparse
 import math
-import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -42,16 +39,7 @@ def task(args) -> tuple:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", nargs="+", default=["11,10", "21,20", "31,30"], help="gyro,platform seed pairs")
-    ap.add_argument("--workers", type=int, default=2)
-    args = ap.parse_args(argv)
-    pairs = [tuple(int(x) for x in p.split(",")) for p in args.pairs]
-    if set(pairs) & set(study.EVAL_SEEDS):
-        ap.error(f"{sorted(set(pairs) & set(study.EVAL_SEEDS))}: the study's evaluation pairs")
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
-        res = list(pool.map(task, [(s, p) for s in study.SCENARIOS for p in pairs]))
+    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
     print(f"seed pairs {pairs}; RMS norm (°), mean over the pairs (worst axis RMS / FK's over the pairs)\n")
     print("| variant | " + " | ".join(study.SCENARIOS) + " | cost |")
     print("|---|" + "---:|" * (len(study.SCENARIOS) + 1))
@@ -63,7 +51,7 @@ def main(argv=None) -> int:
                          f"({max(float(np.max(r / fk)) for fk, r in rows):.4f})")
             cost += sum(float(np.sum(r / fk)) for fk, r in rows)
         print(f"| {k} | " + " | ".join(cells) + f" | {cost:.3f} |")
-    print(f"\n{time.perf_counter() - t0:.0f} s wall")
+    print(f"\n{wall:.0f} s wall")
     return 0
 
 

@@ -356,6 +356,22 @@ def ablation(workers: int = 2) -> str:
     return "\n".join(rows)
 
 
+def on_tuning_pairs(task, description: str, argv=None) -> tuple[list, list, float]:
+    """A benchmark's command line (--pairs, --workers; the evaluation pairs refused) and ``task`` mapped
+    over every (scenario, pair): (pairs, results in that order, wall seconds)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--pairs", nargs="+", default=[f"{g},{p}" for g, p in TUNE_SEEDS], help="gyro,platform seed pairs")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    pairs = [tuple(int(x) for x in p.split(",")) for p in args.pairs]
+    if set(pairs) & set(EVAL_SEEDS):
+        ap.error(f"{sorted(set(pairs) & set(EVAL_SEEDS))}: the study's evaluation pairs")
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        res = list(pool.map(task, [(s, p) for s in SCENARIOS for p in pairs]))
+    return pairs, res, time.perf_counter() - t0
+
+
 def fk_rest_error(bases) -> list[float]:
     """The FK's white attitude error at rest, per axis: the largest SD about its mean of att_fk − att_true
     from the rise of ``running`` over the rest records ``bases``, at least fk_error_rest's minimum (at rest
@@ -644,15 +660,15 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
-          "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one "
-          "frozen tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK "
-          "model pays: the FK's lead (taken out of its own samples, fk_delay), R from rest to motion, and R growing "
-          "with the rate about each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the faster it moves "
-          "(the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it on the cueing "
-          "profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz rumble and its "
-          "ramps): the tuning trades it for the sines (gyroalign_components/fuzzy_ekf/README.md). Heave, above it "
-          "last round with the lead taken through the gyro rate (fk_lead, which carries the parasitic tilts the "
-          "heave excites and the FK does not see into the measurement model), is now level with it.",
+          "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one frozen"
+          " tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK model "
+          "pays: the FK's lead (taken out of its own samples, fk_delay), R from rest to motion, and R growing with "
+          "the rate about each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the "
+          "faster it moves (the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it"
+          " on the cueing profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz "
+          "rumble and its ramps): the tuning trades it for the sines (gyroalign_components/fuzzy_ekf/README.md). "
+          "Heave, above it last round with the lead taken through the gyro rate (fk_lead, which carries the parasitic"
+          " tilts the heave excites and the FK does not see into the measurement model), is now level with it.",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
           "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "

@@ -242,6 +242,23 @@ def test_truth_and_fk_differ_by_coupled_motion_the_encoders_do_not_see():
     assert np.max(np.abs(d0)) < 0.01 * np.max(np.abs(d)) and np.max(np.abs(d0)) < 3e-3
 
 
+def test_fk_backlash_takes_the_play_out_of_the_fk():
+    """A stiff, perfectly built machine with the default play (0.3 mm per actuator): the encoders' FK is off
+    by the play (hundredths of a degree, leading in the direction of motion); with fk_backlash = backlash
+    the FK's play operator follows the transmissions' (from the quantised encoders) and truth and FK agree
+    to the quantisation level again, below a tenth of that."""
+    play = {**STIFF, "backlash": [0.3e-3] * 6}
+    d_play, _, _ = truth_minus_fk(**play)
+    d_comp, _, _ = truth_minus_fk(**play, fk_backlash=[0.3e-3] * 6)
+    print(f"\nstiff machine with play: |true − FK| max {np.round(np.abs(d_play).max(0), 4)} deg, "
+          f"with fk_backlash {np.round(np.abs(d_comp).max(0), 5)} deg")
+    assert np.abs(d_play).max() > 0.01
+    assert np.abs(d_comp).max() < 3e-3 and np.abs(d_comp).max() < 0.1 * np.abs(d_play).max()
+    _, _, Y = truth_minus_fk(**play, fk_backlash=[0.3e-3] * 6, fk_source="command")
+    _, _, Y0 = truth_minus_fk(**play, fk_source="command")
+    assert np.array_equal(Y, Y0)  # the FK of the command has no play to take out
+
+
 def test_encoders_see_the_motor_side_truth_moves_with_the_load_side():
     _, _, plat = pitch_run(4.0)
     q_motor, q_load = np.array(plat.q), np.array(plat.q_load)

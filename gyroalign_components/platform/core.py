@@ -83,6 +83,10 @@ class Platform(Core):
              min=1e-12, max=1e-3),
         Port("fk_source", "parameter", "joint values the FK reads: encoders (the measured motor side) or "
              "command (the commanded joints, the theoretical value)", "", "encoders", type="String"),
+        Port("fk_backlash", "parameter", "play the FK takes out of the encoder values (backlash compensation, "
+             "fk_source = encoders): it reads the play operator of this width on q_meas, q_B = clip(q_B, q_meas - "
+             "fk_backlash/2, q_meas + fk_backlash/2), centred at home; 0: none", "m", (0.0,) * 6, shape=(6,),
+             display_unit="mm", labels=JOINTS, min=0.0, max=5e-3),
         Port("seed", "parameter", "seed of the real mechanism's geometry error", "", 0, type="Integer",
              min=0, max=2**31 - 1),
         Port("pos_cmd", "input", "commanded plate position (the plate above the base: z > 0)", "m",
@@ -135,6 +139,7 @@ class Platform(Core):
         self.mode_axes = kin.rotation(*p["mode_axes"].tolist())
         self.resolution = p["resolution"].tolist()
         self.fk_args = (p["fk_tol"], p["fk_max_iter"], p["fk_jacobian_step"])
+        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if p["fk_backlash"].any() else None
         self.transmission = Transmission(p["backlash"], p["transmission_frequency"], p["transmission_damping"],
                                          p["transmission_travel"])
         self._discretise(0.01)
@@ -155,6 +160,7 @@ class Platform(Core):
         self.qdot = [0.0] * 6
         self.transmission.reset(self.q)
         self.q_load = list(self.q)
+        self.q_play = list(self.q)  # the FK's model of the driven ends (fk_backlash), centred
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
@@ -203,11 +209,14 @@ class Platform(Core):
         self.delta = _times3(V, self.eta)
 
     def _measure(self, q_cmd):
-        """Quantised motor-side joints (the encoders) and the nominal FK of them (fk_source = encoders) or of
-        the commanded joints q_cmd (command), tracked from the last good FK pose (kinematics.ForwardKinematics.
-        track)."""
+        """Quantised motor-side joints (the encoders) and the nominal FK of them (fk_source = encoders; through
+        the play operator of fk_backlash, if any) or of the commanded joints q_cmd (command), tracked from the
+        last good FK pose (kinematics.ForwardKinematics.track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
         q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
+        if self.fk_half and self.p["fk_source"] == "encoders":
+            self.q_play = [min(max(b, q - h), q + h) for b, q, h in zip(self.q_play, q_meas, self.fk_half)]
+            q_fk = self.q_play
         _, it, ok = self.fk.track(q_fk)
         return q_meas, it, ok
 
