@@ -267,9 +267,11 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
                 "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
 # the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead (from its own samples,
-# fk_delay, or through the gyro rate, fk_lead), its error in motion and the scale-factor uncertainty (none on a
-# data sheet) are tuned, its error at rest measured (fk_rest_error)
-KF_GRIDS = {"fk_delay": [0.0, 0.0015, 0.0025, 0.0035, 0.005], "fk_lead": [0.0, 0.0015, 0.0025],
+# fk_delay), its error in motion and the scale-factor uncertainty (none on a data sheet) are tuned, its error at
+# rest measured (fk_rest_error). The lead through the gyro rate (fk_lead) is compared as a whole model instead
+# (GYRO_LEAD_KF in the ablation and benchmarks/kf_variants.py): it passes the bound at rest only with its
+# threshold, and a search that moves one parameter at a time cannot move both
+KF_GRIDS = {"fk_delay": [0.0, 0.0015, 0.0025, 0.0035, 0.005],
             "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)], "scale_error": [0.0, 0.01, 0.03],
             "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}

@@ -111,7 +111,7 @@ def test_fk_delay_is_removed_exactly_on_a_noise_free_run():
 def test_fk_delay_interpolates_the_fk_linearly_per_axis_across_the_wrap():
     """z_d = z(t − d): on ramps (yaw through ±π) exact to 1e-12 rad for fractional and whole-step delays
     per axis, once d of samples exist; before that the first sample stands for the earlier ones."""
-    T, d = 0.01, np.array([0.0025, 0.013, 0.02])
+    T, d = 0.01, np.array([0.0025, 0.02, 0.015])
     rate = np.array([0.1, -0.2, 3.0])  # rad/s: yaw crosses π within the run
     kf = FuzzyEKF(filter="bias_kf", fk_delay=d.tolist())._bias_kf(T)
     start = np.array([0.0, 0.0, 2.9])

@@ -254,6 +254,8 @@ def test_fk_backlash_takes_the_play_out_of_the_fk():
           f"with fk_backlash {np.round(np.abs(d_comp).max(0), 5)} deg")
     assert np.abs(d_play).max() > 0.01
     assert np.abs(d_comp).max() < 3e-3 and np.abs(d_comp).max() < 0.1 * np.abs(d_play).max()
+    Y, _, _ = pitch_run(3.0, **play, fk_backlash=[0.3e-3] * 6)  # from home: both plays start centred
+    assert np.degrees(np.abs(Y[:, 3:6] - Y[:, 12:15])).max() < 3e-3
     _, _, Y = truth_minus_fk(**play, fk_backlash=[0.3e-3] * 6, fk_source="command")
     _, _, Y0 = truth_minus_fk(**play, fk_source="command")
     assert np.array_equal(Y, Y0)  # the FK of the command has no play to take out

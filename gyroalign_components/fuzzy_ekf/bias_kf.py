@@ -11,7 +11,7 @@ z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
                                                                       gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
     h  = a⁻ + g·τ_l∘ȧ + c,  ȧ = E(a)ω                                the FK leads the truth by τ_l (the
-                                                                      transmissions' damping force)
+                                                                      encoders sit before the transmissions' play)
     H  = ∂h/∂x = [I 0 I] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise

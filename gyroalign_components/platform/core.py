@@ -160,7 +160,7 @@ class Platform(Core):
         self.qdot = [0.0] * 6
         self.transmission.reset(self.q)
         self.q_load = list(self.q)
-        self.q_play = list(self.q)  # the FK's model of the driven ends (fk_backlash), centred
+        self.q_play = [round(v / r) * r for v, r in zip(self.q, self.resolution)]  # fk_backlash's driven ends
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
