@@ -25,9 +25,9 @@ def norms(record) -> list[float]:
     u, z, k0 = study.vec(record, "compensator.rate_comp"), study.vec(record, "platform.att_fk"), \
         scoring.start_index(record)
     peer = peers.PEERS["filterpy_kf"](u, z, study.DT, k0, **peers.TUNED["filterpy_kf"])
-    no_delay = study.rerun_rms(record, {**experiments.BEST_KF, "fk_delay": [0.0] * 3})
-    return [float(np.linalg.norm(study.score_of(record, v)[0])) for v in (z, study.vec(record, "fuzzy_ekf.att_est"))] \
-        + [float(np.linalg.norm(no_delay)), float(np.linalg.norm(study.score_of(record, peer)[0]))]
+    rms = (study.score_of(record, z)[0], study.score_of(record, study.vec(record, "fuzzy_ekf.att_est"))[0],
+           study.rerun_rms(record, {**experiments.BEST_KF, "fk_delay": [0.0] * 3}), study.score_of(record, peer)[0])
+    return [float(np.linalg.norm(v)) for v in rms]
 
 
 def task(args) -> tuple:

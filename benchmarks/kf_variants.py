@@ -20,8 +20,7 @@ DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
     "the lead through the gyro rate (last round's: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
-        {"fk_delay": [0.0] * 3, "fk_lead": [0.0025, 0.0035, 0.0025], "fk_lead_threshold": 0.03 * DEG,
-         "scale_error": [0.03, 0.01, 0.01]},
+        {**study.GYRO_LEAD_KF, "fk_delay": [0.0] * 3},
     "fk_delay 5 ms": {"fk_delay": [0.005] * 3},
     "fk_delay 12 ms": {"fk_delay": [0.012] * 3},
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},

@@ -454,13 +454,13 @@ def _cosim(task):
         _SYSTEM = master.System(ssp)
     rec = (["motion_profile.running"] + [f"{f}[{i}]" for f in FIELDS for i in (1, 2, 3)]
            + [f"{c}.{n}" for c in ("gyro", "compensator", "fuzzy_ekf") for n in system.core_class(c).output_names()])
-    r = _SYSTEM.simulate(STOP, record=sorted(set(rec)), parameters=flat(parameters(scenario, seeds, run)),
-                         progress=False)
+    params = parameters(scenario, seeds, run)
+    r = _SYSTEM.simulate(STOP, record=sorted(set(rec)), parameters=flat(params), progress=False)
     series = None
     if run == "bias_kf" and tuple(seeds) == EVAL_SEEDS[0] and scenario == "profile":
         series = {f: vec(r, f) for f in ("platform.att_true", "platform.att_fk", "fuzzy_ekf.att_est")}
         series["time"] = r["time"]
-    bias = bias_check(r, parameters(scenario, seeds, run)) if run == "bias_kf" else None
+    bias = bias_check(r, params) if run == "bias_kf" else None
     result = (scenario, tuple(seeds), run), scores(r, run, oracle_ekf), bias, series
     atomic_write(done, pickle.dumps(result))
     return result

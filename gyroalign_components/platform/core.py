@@ -139,7 +139,8 @@ class Platform(Core):
         self.mode_axes = kin.rotation(*p["mode_axes"].tolist())
         self.resolution = p["resolution"].tolist()
         self.fk_args = (p["fk_tol"], p["fk_max_iter"], p["fk_jacobian_step"])
-        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if p["fk_backlash"].any() else None
+        compensate = p["fk_backlash"].any() and p["fk_source"] == "encoders"  # the command's FK has no play
+        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if compensate else None
         self.transmission = Transmission(p["backlash"], p["transmission_frequency"], p["transmission_damping"],
                                          p["transmission_travel"])
         self._discretise(0.01)
@@ -214,7 +215,7 @@ class Platform(Core):
         last good FK pose (kinematics.ForwardKinematics.track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
         q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
-        if self.fk_half and self.p["fk_source"] == "encoders":
+        if self.fk_half:
             self.q_play = [min(max(b, q - h), q + h) for b, q, h in zip(self.q_play, q_meas, self.fk_half)]
             q_fk = self.q_play
         _, it, ok = self.fk.track(q_fk)
