@@ -19,10 +19,10 @@ from gyroalign import experiments, study
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "the lead through the gyro rate (last round's: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
+    "last round's, tuned on the raw encoders' FK (study.DELAY_KF: fk_delay 2.5/3.5/2.5 ms)": study.DELAY_KF,
+    "the lead through the gyro rate (study.GYRO_LEAD_KF: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
         {**study.GYRO_LEAD_KF, "fk_delay": [0.0] * 3},
-    "fk_delay 5 ms": {"fk_delay": [0.005] * 3},
-    "fk_delay 12 ms": {"fk_delay": [0.012] * 3},
+    "fk_delay 2.5 ms": {"fk_delay": [0.0025] * 3},
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from gyroalign_components.platform.core import BACKLASH, TRANSMISSION_FREQUENCY
+
 from . import alignment, calibration
 
 
@@ -46,14 +48,19 @@ DEG = 3.141592653589793 / 180.0
 PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
-# RRW; the FK's lead, its error in motion and the scale-factor uncertainty per axis frozen from
-# `python -m gyroalign.study --tune` on its tuning seed pairs (results/estimators.md); measured there: the
+# RRW; the FK's lead (fk_delay: none on BEST_PLATFORM's FK), its error in motion and the scale-factor
+# uncertainty per axis frozen from `python -m gyroalign.study --tune` on its tuning seed pairs
+# (results/estimators.md); measured there: the
 # FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
-BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0025, 0.0035, 0.0025], "fk_lead": [0.0] * 3,
+# the FK of the best chain takes the transmissions' play (backlash compensation, Platform.fk_backlash) and their
+# quasi-static deflection (fk_compliance) out of the encoder values, with the platform's default play and
+# transmission frequencies (a machine's reversal test and frequency sweep give them; benchmarks/fk_compensation.py)
+BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY)}
+BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
            "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,
-           "scale_error": [0.03, 0.01, 0.03], "fk_error_rate": [0.008, 0.008, 0.012]}
+           "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {
@@ -80,14 +87,13 @@ EXPERIMENTS = {
                           "platform": FK_THESIS}),
         *(Experiment(name, (), f"Alignment (§3.1): {scenario[:-4]} sine, raw gyro rates, no correction",
                      alignment.STOP_TIME, alignment.run_params(scenario)) for name, scenario in alignment.RUNS),
-        Experiment("best_pitch_sin", (), "Pitch sine, the best chain: static compensation and the bias KF", 60.0,
-                   {"motion_profile": _PITCH, "compensator": BEST_COMPENSATOR, "fuzzy_ekf": BEST_KF}),
-        Experiment("best_multisine", (), "Multisine motion, the best chain: static compensation and the bias KF",
-                   60.0, {"motion_profile": {"scenario": "multisine"}, "compensator": BEST_COMPENSATOR,
-                          "fuzzy_ekf": BEST_KF}),
-        Experiment("best_profile", (), "Recorded-style cueing profile, the best chain: static compensation and the "
-                   "bias KF", 60.0, {"motion_profile": {"scenario": "csv", "csv_path": PROFILE},
-                                     "compensator": BEST_COMPENSATOR, "fuzzy_ekf": BEST_KF}),
+        *(Experiment(f"best_{name}", (), f"{what}, the best chain: static compensation, the FK without the transmissions' play and deflection "
+                     "and the bias KF", 60.0, {"motion_profile": motion, "compensator": BEST_COMPENSATOR,
+                                               "fuzzy_ekf": BEST_KF, "platform": BEST_PLATFORM})
+          for name, what, motion in (("pitch_sin", "Pitch sine", _PITCH),
+                                     ("multisine", "Multisine motion", {"scenario": "multisine"}),
+                                     ("profile", "Recorded-style cueing profile", {"scenario": "csv",
+                                                                                  "csv_path": PROFILE}))),
     )
 }
 

@@ -70,8 +70,9 @@ SCENARIOS = {
 PRIMARY = {"roll_sin": 1, "yaw_sin": 3}  # dynamic compensation's primary axis (2 = pitch otherwise)
 
 THESIS = {"filter": "fuzzy_ekf", "mode": "thesis", "weighting": "thesis"}
-# co-simulated run -> (static compensation only?, FuzzyEKF parameters)
-COSIM = {"bias_kf": (True, experiments.BEST_KF), "fuzzy_ekf": (False, THESIS)}
+# co-simulated run -> (static compensation only?, Platform parameters, FuzzyEKF parameters); the thesis's chain
+# has the FK of the raw encoders
+COSIM = {"bias_kf": (True, experiments.BEST_PLATFORM, experiments.BEST_KF), "fuzzy_ekf": (False, {}, THESIS)}
 # re-stepped estimator -> (the co-simulated run whose signals it takes, parameters; None = the oracle's)
 RESTEP = {"adaptive_bias_kf": ("bias_kf", experiments.ADAPTIVE_KF), "oracle": ("bias_kf", None),
           "ekf_fixed": ("fuzzy_ekf", {**THESIS, "weighting": "fixed"}),
@@ -80,7 +81,9 @@ LABELS = {
     "bias_kf": "bias KF (ours, frozen)", "adaptive_bias_kf": "adaptive bias KF (ours, frozen)",
     "oracle": "oracle: bias KF tuned per scenario on truth",
     "fuzzy_ekf": "fuzzy EKF, the thesis's (dyn. comp. 1+2)", "ekf_fixed": "EKF fixed Q/R (dyn. comp. 1+2)",
-    "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)", "fk": "forward kinematics only",
+    "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)",
+    "fk": "forward kinematics only (backlash-compensated, the best chain's)",
+    "fk_encoders": "forward kinematics of the raw encoders (the thesis's chain)",
     "gyro_static": "gyro only, static compensation + alignment", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
     "complementary": "peer: complementary filter", "mahony": "peer: ahrs Mahony (vectors from FK)",
     "madgwick": "peer: ahrs Madgwick (vectors from FK)", "filterpy_kf": "peer: filterpy attitude+bias KF",
@@ -95,7 +98,7 @@ def parameters(scenario: str, seeds, run: str) -> dict:
     motion = dict(SCENARIOS[scenario])
     if motion["scenario"] == "multisine":
         motion["seed"] = seeds[0]
-    static, ekf = COSIM[run]
+    static, platform, ekf = COSIM[run]
     if static:
         comp = experiments.BEST_COMPENSATOR
     else:  # the thesis's chain: dynamic compensation over one motion period on the motion's axis
@@ -103,7 +106,7 @@ def parameters(scenario: str, seeds, run: str) -> dict:
         comp = {**experiments.get("pitch_sin").params["compensator"], "window": round(period / DT),
                 "primary_axis": PRIMARY.get(scenario, 2)}
     return {"motion_profile": motion, "compensator": dict(comp), "fuzzy_ekf": dict(ekf),
-            "gyro": {"seed": seeds[0]}, "platform": {"seed": seeds[1]}}
+            "gyro": {"seed": seeds[0]}, "platform": {**platform, "seed": seeds[1]}}
 
 
 def flat(params: dict) -> dict:
@@ -123,11 +126,14 @@ def vec(r, name: str) -> np.ndarray:
 
 
 def score_of(r, est: np.ndarray):
-    """(RMS, max) per axis of the attitude ``est`` (n, 3) of record r (scoring.py's window)."""
+    """(RMS, max, SD) per axis of the attitude error of ``est`` (n, 3) of record r (scoring.py's window);
+    SD is about the error's mean over the window (RMS² = mean² + SD²: the mean of a filter referenced to
+    the FK is the FK's static geometry offset, which none can see)."""
     t = r["time"]
     keep = t >= t[scoring.start_index(r)] + SKIP
     s = scoring.error_stats(t[keep], est[keep], vec(r, scoring.TRUTH)[keep])
-    return s.rms, s.max
+    e = wrap_angle(est[keep] - vec(r, scoring.TRUTH)[keep]) / DEG
+    return s.rms, s.max, e.std(axis=0)
 
 
 def bias_check(r, params: dict, after: float = BIAS_TIME) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +187,7 @@ def bias_bound(arw, bias_instability, corr_time, rrw, dt: float = DT) -> np.ndar
 def scores(r, run: str, oracle_ekf: dict | None) -> dict:
     """estimator -> (RMS, max) of one record of the co-simulated ``run`` and the estimators re-stepped
     on it; the bias_kf run also scores FK, the static gyro and the peers on its signals, the
-    fuzzy_ekf run the dynamically compensated gyro."""
+    fuzzy_ekf run the FK of the raw encoders and the dynamically compensated gyro."""
     out = {run: score_of(r, vec(r, "fuzzy_ekf.att_est"))}
     for est, (src, ekf) in RESTEP.items():
         if src == run:
@@ -194,6 +200,7 @@ def scores(r, run: str, oracle_ekf: dict | None) -> dict:
         for name in PEERS:
             out[name] = score_of(r, peers.PEERS[name](u, z, DT, k0, **peers.TUNED[name]))
     else:
+        out["fk_encoders"] = score_of(r, vec(r, "platform.att_fk"))
         out["gyro_dyn"] = score_of(r, vec(r, "compensator.att_gyro"))
     return out
 
@@ -309,7 +316,7 @@ def oracle(scenario: str) -> dict:
     return {"filter": "bias_kf", **found}
 
 
-# the steps from the best chain of three rounds ago to this one (``--ablation``, TUNE_SEEDS only)
+# the steps from the first best chain to this one (``--ablation``, TUNE_SEEDS only)
 PREVIOUS_KF = {"filter": "bias_kf", "fk_error": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG], "scale_error": [0.03, 0.0, 0.0],
                "fk_error_rest": [0.04 * DEG, 0.07 * DEG, 0.04 * DEG]}  # R constant, as then
 LEAD_KF = {"filter": "bias_kf", "fk_lead": [0.0025, 0.0035, 0.0025], "fk_error": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
@@ -318,31 +325,41 @@ LAST_KF = {**LEAD_KF, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_erro
 GYRO_LEAD_KF = {**LAST_KF, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,  # the lead through the gyro
                 "scale_error": [0.03, 0.01, 0.01], "fk_error_rate": [0.008, 0.008, 0.012],
                 "fk_lead_threshold": 0.03 * DEG}
+DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_delay": [0.0025, 0.0035, 0.0025],
+            "scale_error": [0.03, 0.01, 0.03]}  # last round's BEST_KF: the lead from the FK's own samples
+RAW_FK, PLAY_FK = {}, {"fk_backlash": experiments.BEST_PLATFORM["fk_backlash"]}  # Platform parameters
+# (label, gyro alignment?, Platform parameters, FuzzyEKF parameters)
 ABLATION = (
-    ("three rounds ago: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
-     PREVIOUS_KF),
-    ("+ the gyro alignment K̂⁻¹ (same filter)", True, PREVIOUS_KF),
-    ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", True,
+    ("PREVIOUS_KF: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
+     RAW_FK, PREVIOUS_KF),
+    ("+ the gyro alignment K̂⁻¹ (same filter)", True, RAW_FK, PREVIOUS_KF),
+    ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", True, RAW_FK,
      {**LEAD_KF, "fk_lead": [0.0] * 3, "fk_error_rest": LEAD_KF["fk_error"]}),
-    ("+ fk_lead 2.5/3.5/2.5 ms, R constant", True, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
-    ("+ fk_error_rest 0.002/0.005/0.002°: two rounds ago", True, LEAD_KF),
-    ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05°: last round", True, LAST_KF),
-    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True,
+    ("+ fk_lead 2.5/3.5/2.5 ms, R constant", True, RAW_FK, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
+    ("+ fk_error_rest 0.002/0.005/0.002° (LEAD_KF)", True, RAW_FK, LEAD_KF),
+    ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05° (LAST_KF)", True, RAW_FK, LAST_KF),
+    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True, RAW_FK,
      {**LAST_KF, "scale_error": GYRO_LEAD_KF["scale_error"], "fk_error_rate": GYRO_LEAD_KF["fk_error_rate"]}),
-    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", True,
+    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", True, RAW_FK,
      {k: v for k, v in GYRO_LEAD_KF.items() if k != "bias_sigma0"}),
-    ("+ bias_sigma0 129.6 °/h (bias_prior): last round", True, GYRO_LEAD_KF),
+    ("+ bias_sigma0 129.6 °/h (bias_prior) (GYRO_LEAD_KF)", True, RAW_FK, GYRO_LEAD_KF),
     ("+ the lead from the FK's own samples (fk_delay 2.5/3.5/2.5 ms) in place of through the gyro rate "
-     "(fk_lead), scale_error 0.03 on yaw: BEST_KF", True, experiments.BEST_KF),
-    ("BEST_KF without the alignment", False, experiments.BEST_KF),
+     "(fk_lead), scale_error 0.03 on yaw (DELAY_KF)", True, RAW_FK, DELAY_KF),
+    ("+ the play out of the FK (platform fk_backlash = backlash), same filter", True, PLAY_FK, DELAY_KF),
+    ("+ the transmissions' quasi-static deflection out too (fk_compliance = transmission_frequency: "
+     "BEST_PLATFORM), same filter", True, experiments.BEST_PLATFORM, DELAY_KF),
+    ("+ retuned on it: BEST_KF", True, experiments.BEST_PLATFORM, experiments.BEST_KF),
+    ("BEST_KF without the alignment", False, experiments.BEST_PLATFORM, experiments.BEST_KF),
+    ("BEST_KF on the raw encoders' FK", True, RAW_FK, experiments.BEST_KF),
 )
 
 
 def _ablation_task(args) -> np.ndarray:
-    scenario, seeds, aligned, ekf = args
+    scenario, seeds, aligned, platform, ekf = args
     p = parameters(scenario, seeds, "bias_kf")
     if not aligned:
         p["compensator"] = {"static_mode": "online"}
+    p["platform"] = {**platform, "seed": seeds[1]}
     return rerun_rms(chain.run_chain(p, STOP), ekf)
 
 
@@ -350,8 +367,8 @@ def ablation(workers: int = 2) -> str:
     """A markdown table: RMS norm (°) per scenario of each ABLATION step on the tuning pair(s)."""
     rows = ["| step | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
     with ProcessPoolExecutor(workers) as pool:
-        for label, aligned, ekf in ABLATION:
-            rms = list(pool.map(_ablation_task, [(s, sd, aligned, ekf) for s in SCENARIOS for sd in TUNE_SEEDS]))
+        for label, *step in ABLATION:
+            rms = list(pool.map(_ablation_task, [(s, sd, *step) for s in SCENARIOS for sd in TUNE_SEEDS]))
             norms = [np.mean([np.linalg.norm(r) for r in rms[i * len(TUNE_SEEDS):(i + 1) * len(TUNE_SEEDS)]])
                      for i in range(len(SCENARIOS))]
             rows.append(f"| {label} | " + " | ".join(f"{v:.4f}" for v in norms) + " |")
@@ -555,22 +572,22 @@ T975 = {n: v for n, v in zip(range(1, 31), (12.71, 4.303, 3.182, 2.776, 2.571, 2
 
 
 def summary(raw: dict) -> dict:
-    """(scenario, estimator) -> dict(rms, rms_ci, max, max_ci, norm) over the seeds: mean and 95 % t
-    half-width per axis; norm = ‖mean RMS‖."""
+    """(scenario, estimator) -> dict(rms, rms_ci, max, max_ci, norm, sd_norm) over the seeds: mean and 95 % t
+    half-width per axis; norm = ‖mean RMS‖, sd_norm = ‖mean SD‖ (the error about its mean)."""
     out = {}
     for scenario in raw["scenarios"]:
         per = {}
         for seeds in raw["seeds"]:
             for run in COSIM:
-                for est, (rms, mx) in raw["scores"][(scenario, tuple(seeds), run)].items():
-                    per.setdefault(est, []).append((rms, mx))
+                for est, sc in raw["scores"][(scenario, tuple(seeds), run)].items():
+                    per.setdefault(est, []).append(sc)
         for est, values in per.items():
-            a = np.array(values)  # (n, 2, 3)
+            a = np.array(values)  # (n, 3 (RMS, max, SD), 3 axes)
             n = len(a)
-            half = T975.get(n - 1, 1.96) * a.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.zeros((2, 3))
+            half = T975.get(n - 1, 1.96) * a.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.zeros((3, 3))
             m = a.mean(axis=0)
             out[(scenario, est)] = {"rms": m[0], "rms_ci": half[0], "max": m[1], "max_ci": half[1],
-                                    "norm": float(np.linalg.norm(m[0]))}
+                                    "norm": float(np.linalg.norm(m[0])), "sd_norm": float(np.linalg.norm(m[2]))}
     return out
 
 
@@ -588,8 +605,10 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
     rows.append((f"{best} RMS norm ≤ oracle on every scenario", all(v <= 1.0 for v in r_or.values()),
                  ", ".join(f"{s} {v:.2f}" for s, v in r_or.items())))
     r_pe = {s: stats[(s, best)]["norm"] / peer_best[s] for s in sc}
+    r_sd = {s: stats[(s, best)]["sd_norm"] / min(stats[(s, p)]["sd_norm"] for p in PEERS) for s in sc}
     rows.append((f"{best} ≤ 0.9 × best peer on every scenario", all(v <= 0.9 for v in r_pe.values()),
-                 ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items())))
+                 ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items()) + "; the error about its mean against the "
+                 "best peer's: " + ", ".join(f"{s} {v:.2f}" for s, v in r_sd.items())))
     worse = [(s, ax, stats[(s, best)]["rms"][i] / stats[(s, "fk")]["rms"][i])
              for s in sc for i, ax in enumerate(("roll", "pitch", "yaw"))]
     bad = [w for w in worse if w[2] > 1.0 + EQUAL]
@@ -659,6 +678,15 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     for ref, name in (("oracle", "oracle"), (None, "best peer")):
         L.append(f"| **{best} / {name}** | " + " | ".join(
             f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
+    L += ["", "## The error about its mean: SD norm (°)", "",
+          "RMS² = mean² + SD² per axis. The mean of every estimator referenced to the FK is the FK's static "
+          "geometry offset (the real mechanism's against the nominal one the FK solves; FK at rest is that "
+          "offset and nothing else), which neither the FK nor the gyro can see; the SD is what a filter acts on.", "",
+          "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
+    for e in ests:
+        L.append(f"| {LABELS[e]} | " + " | ".join(f"{stats[(s, e)]['sd_norm']:.4f}" for s in sc) + " |")
+    L.append(f"| **{best} / best peer** | " + " | ".join(
+        f"{stats[(s, best)]['sd_norm'] / min(stats[(s, p)]['sd_norm'] for p in PEERS):.2f}" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",

@@ -11,7 +11,7 @@ from gyroalign_components.common.ports import EULER
 from gyroalign_components.common.rotation import euler_from_quat, quat_from_euler, quat_step, rot_zyx
 from gyroalign_components.motion_profile.core import MotionProfile
 from gyroalign_components.platform import kinematics as kin
-from gyroalign_components.platform.core import Platform
+from gyroalign_components.platform.core import TRANSMISSION_FREQUENCY, Platform
 from gyroalign_components.platform.geometry import three_rail
 from gyroalign_components.platform.servo import ServoBank, second_order
 from gyroalign_components.platform.transmission import Transmission
@@ -259,6 +259,30 @@ def test_fk_backlash_takes_the_play_out_of_the_fk():
     _, _, Y = truth_minus_fk(**play, fk_backlash=[0.3e-3] * 6, fk_source="command")
     _, _, Y0 = truth_minus_fk(**play, fk_source="command")
     assert np.array_equal(Y, Y0)  # the FK of the command has no play to take out
+
+
+def test_fk_compliance_takes_the_quasi_static_deflection_out_of_the_fk():
+    """A play-free, perfectly built machine with the default transmission compliances (3–5.3 Hz): the load
+    deflects by −q̈/ω² against the encoders, so on the 10° pitch sine the encoders' FK is off by hundredths
+    of a degree in pitch; with fk_compliance = transmission_frequency the FK takes that quasi-static part
+    out (to a tenth), with 20 % too high frequencies still most of it; at rest the FK is unchanged; the
+    command's FK has none to take out."""
+    flex = {**STIFF, "transmission_frequency": list(TRANSMISSION_FREQUENCY)}
+    rms = {}
+    for scale in (None, 1.0, 1.2):
+        kw = {} if scale is None else {"fk_compliance": [scale * f for f in TRANSMISSION_FREQUENCY]}
+        d, _, _ = truth_minus_fk(**flex, **kw)
+        rms[scale] = np.sqrt(np.mean(d**2, axis=0))
+    print(f"\ncompliant machine: true − FK RMS {np.round(rms[None], 4)} deg, with fk_compliance "
+          f"{np.round(rms[1.0], 4)}, with 1.2 × the frequencies {np.round(rms[1.2], 4)}")
+    assert rms[None][1] > 0.02 and rms[1.0][1] < 0.1 * rms[None][1] and rms[1.2][1] < 0.5 * rms[None][1]
+    rest = {**flex, "fk_compliance": list(TRANSMISSION_FREQUENCY)}
+    Y, _, _ = pitch_run(1.0, scenario="static", **rest)
+    Y0, _, _ = pitch_run(1.0, scenario="static", **flex)
+    assert np.array_equal(Y, Y0)
+    _, _, Y = truth_minus_fk(**rest, fk_source="command")
+    _, _, Y0 = truth_minus_fk(**flex, fk_source="command")
+    assert np.array_equal(Y, Y0)
 
 
 def test_encoders_see_the_motor_side_truth_moves_with_the_load_side():

@@ -17,7 +17,7 @@ assert SEEDS not in study.TUNE_SEEDS + study.EVAL_SEEDS
 @pytest.fixture(scope="module", params=["multisine", "profile"])
 def norms(request):
     sc = study.chain_scores(request.param, SEEDS, stop_time=30.0)
-    return {est: float(np.linalg.norm(rms)) for est, (rms, _) in sc.items()}, sc
+    return {est: float(np.linalg.norm(rms)) for est, (rms, *_) in sc.items()}, sc
 
 
 def test_headline_ordering(norms):
@@ -39,7 +39,7 @@ def test_bias_filter_is_never_worse_than_fk_on_an_axis(norms):
 
 def test_report_has_every_estimator_and_the_targets(norms):
     _, sc = norms
-    thesis_run = {"fuzzy_ekf", "ekf_fixed", "ekf_ratio", "gyro_dyn"}
+    thesis_run = {"fuzzy_ekf", "ekf_fixed", "ekf_ratio", "fk_encoders", "gyro_dyn"}
     per_run = {"fuzzy_ekf": {e: v for e, v in sc.items() if e in thesis_run},
                "bias_kf": {e: v for e, v in sc.items() if e not in thesis_run}}
     pairs = (SEEDS, (2, 1))

@@ -87,6 +87,12 @@ class Platform(Core):
              "fk_source = encoders): it reads the play operator of this width on q_meas, q_B = clip(q_B, q_meas - "
              "fk_backlash/2, q_meas + fk_backlash/2), centred at home; 0: none", "m", (0.0,) * 6, shape=(6,),
              display_unit="mm", labels=JOINTS, min=0.0, max=5e-3),
+        Port("fk_compliance", "parameter", "natural frequency f of each transmission compliance the FK takes out of "
+             "its joint values quasi-statically (fk_source = encoders, after fk_backlash): it reads q - a/(2 pi f)^2, "
+             "a their acceleration (second difference, low-passed at fk_compliance_cutoff); 0: none", "Hz",
+             (0.0,) * 6, shape=(6,), labels=JOINTS, min=0.0, max=5000.0),
+        Port("fk_compliance_cutoff", "parameter", "cut-off of the first-order low-pass on fk_compliance's joint "
+             "accelerations", "Hz", 5.0, min=0.01, max=1000.0),
         Port("seed", "parameter", "seed of the real mechanism's geometry error", "", 0, type="Integer",
              min=0, max=2**31 - 1),
         Port("pos_cmd", "input", "commanded plate position (the plate above the base: z > 0)", "m",
@@ -139,8 +145,10 @@ class Platform(Core):
         self.mode_axes = kin.rotation(*p["mode_axes"].tolist())
         self.resolution = p["resolution"].tolist()
         self.fk_args = (p["fk_tol"], p["fk_max_iter"], p["fk_jacobian_step"])
-        compensate = p["fk_backlash"].any() and p["fk_source"] == "encoders"  # the command's FK has no play
-        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if compensate else None
+        encoders = p["fk_source"] == "encoders"  # the command's FK has no play and no compliance
+        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if encoders and p["fk_backlash"].any() else None
+        self.fk_flex = ([1.0 / (2.0 * math.pi * f) ** 2 if f > 0.0 else 0.0 for f in p["fk_compliance"].tolist()]
+                        if encoders and p["fk_compliance"].any() else None)  # 1/ω² per actuator
         self.transmission = Transmission(p["backlash"], p["transmission_frequency"], p["transmission_damping"],
                                          p["transmission_travel"])
         self._discretise(0.01)
@@ -162,6 +170,7 @@ class Platform(Core):
         self.transmission.reset(self.q)
         self.q_load = list(self.q)
         self.q_play = [round(v / r) * r for v, r in zip(self.q, self.resolution)]  # fk_backlash's driven ends
+        self.fk_q, self.fk_v, self.fk_a = list(self.q_play), [0.0] * 6, [0.0] * 6  # fk_compliance's q, q̇, low-passed q̈
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
@@ -174,7 +183,7 @@ class Platform(Core):
         self.delta = [0.0] * 3
         self.eta, self.eta_dot = [0.0] * 3, [0.0] * 3
         self.R_prev = self._true_rotation()
-        self.y = self._outputs(*self._measure(self.q), saturated=False, dt=0.0)
+        self.y = self._outputs(*self._measure(self.q, 0.0), saturated=False, dt=0.0)
 
     def step(self, t: float, dt: float, u: np.ndarray) -> np.ndarray:
         u = u.tolist() if isinstance(u, np.ndarray) else list(u)
@@ -186,7 +195,7 @@ class Platform(Core):
         self.q, self.qdot, stopped = self.servo.advance(self.q, self.qdot, q_sat)
         self.q_load, qdot_load = self.transmission.advance(self.q, self.qdot)
         self._mechanism(u, qdot_load, dt)
-        self.y = self._outputs(*self._measure(q_sat), saturated=q_sat != q_cmd or stopped, dt=dt)
+        self.y = self._outputs(*self._measure(q_sat, dt), saturated=q_sat != q_cmd or stopped, dt=dt)
         return self.y
 
     def _mechanism(self, u: list, qdot_load: list, dt: float) -> None:
@@ -209,17 +218,28 @@ class Platform(Core):
         self.eta, self.eta_dot = [n[0] for n in new], [n[1] for n in new]
         self.delta = _times3(V, self.eta)
 
-    def _measure(self, q_cmd):
+    def _measure(self, q_cmd, dt: float):
         """Quantised motor-side joints (the encoders) and the nominal FK of them (fk_source = encoders; through
-        the play operator of fk_backlash, if any) or of the commanded joints q_cmd (command), tracked from the
-        last good FK pose (kinematics.ForwardKinematics.track)."""
+        the play operator of fk_backlash and the quasi-static compliance of fk_compliance, if any) or of the
+        commanded joints q_cmd (command), tracked from the last good FK pose (kinematics.ForwardKinematics.track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
         q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
         if self.fk_half:
             self.q_play = [min(max(b, q - h), q + h) for b, q, h in zip(self.q_play, q_meas, self.fk_half)]
             q_fk = self.q_play
+        if self.fk_flex and dt > 0.0:
+            q_fk = self._quasi_static(q_fk, dt)
         _, it, ok = self.fk.track(q_fk)
         return q_meas, it, ok
+
+    def _quasi_static(self, q: list, dt: float) -> list[float]:
+        """The load side of a compliance driven quasi-statically, q_L ≈ q − ā/ω² (ë + 2ζωė + ω²e = −q̈ well
+        below ω): v = Δq/dt, a = Δv/dt, ā += α(a − ā) with α = 1 − exp(−2π f_c dt)."""
+        alpha = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
+        v = [(a - b) / dt for a, b in zip(q, self.fk_q)]
+        self.fk_a = [m + alpha * ((w - w0) / dt - m) for m, w, w0 in zip(self.fk_a, v, self.fk_v)]
+        self.fk_q, self.fk_v = list(q), v
+        return [x - m * k for x, m, k in zip(q, self.fk_a, self.fk_flex)]
 
     @property
     def X_mech(self) -> list[float]:

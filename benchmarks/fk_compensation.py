@@ -1,0 +1,61 @@
+"""What the FK's compensations give the estimators: the transmissions' play and quasi-static deflection.
+
+The FK reads the motor side of each actuator; between it and the load are a play of width b_j
+(Platform.backlash, 0.3 mm), so the encoders' FK leads the truth by up to b_j/2 in the direction of
+motion, and a compliance (transmission_frequency, 3–5.3 Hz), so the load deflects by −q̈/ω² under
+acceleration. Platform.fk_backlash (the play operator) and fk_compliance (q − ā/ω²) take them out; the
+best chain has both with the platform's values (experiments.BEST_PLATFORM). Per scenario of
+gyroalign.study and seed pair, the best chain as the study runs it with the FK of the raw encoders, with
+the play taken out, with both, and with both set 20 % off (play and frequencies × 0.8 and × 1.2). Prints
+per estimator the RMS norm (°, mean over the pairs): FK, bias_kf with BEST_KF (tuned on the best chain's
+FK), with last round's study.DELAY_KF (tuned on the raw one: the play's lead in fk_delay), and the filterpy
+peer with its frozen tuning.
+
+    python benchmarks/fk_compensation.py [--pairs 11,10 21,20 31,30] [--workers 2]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from gyroalign import chain, experiments, peers, scoring, study
+
+BEST = experiments.BEST_PLATFORM
+FKS = {"raw encoders": {}, "play out": {"fk_backlash": BEST["fk_backlash"]}, "play and deflection out": BEST,
+       **{f"both × {k}": {n: [k * x for x in v] for n, v in BEST.items()} for k in (0.8, 1.2)}}
+ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf (DELAY_KF)", "filterpy KF")
+
+
+def norms(record) -> list[float]:
+    """RMS norms (°) of FK, bias_kf with BEST_KF and with DELAY_KF, and the filterpy peer on one record."""
+    u, z, k0 = study.vec(record, "compensator.rate_comp"), study.vec(record, "platform.att_fk"), \
+        scoring.start_index(record)
+    peer = peers.PEERS["filterpy_kf"](u, z, study.DT, k0, **peers.TUNED["filterpy_kf"])
+    rms = (study.score_of(record, z)[0], study.score_of(record, study.vec(record, "fuzzy_ekf.att_est"))[0],
+           study.rerun_rms(record, study.DELAY_KF), study.score_of(record, peer)[0])
+    return [float(np.linalg.norm(v)) for v in rms]
+
+
+def task(args) -> tuple:
+    scenario, pair = args
+    p = study.parameters(scenario, pair, "bias_kf")
+    out = []
+    for fk in FKS.values():
+        p["platform"] = {"seed": pair[1], **fk}
+        out.append(norms(chain.run_chain(p, study.STOP)))
+    return scenario, out
+
+
+def main(argv=None) -> int:
+    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
+    print(f"seed pairs {pairs}; RMS norm (°), mean over the pairs, per FK")
+    for j, est in enumerate(ESTIMATORS):
+        print(f"\n{est}\n\n| scenario | " + " | ".join(FKS) + " |\n|---|" + "---:|" * len(FKS))
+        for scenario in study.SCENARIOS:
+            m = np.mean([r for s, r in res if s == scenario], axis=0)[:, j]
+            print(f"| {scenario} | " + " | ".join(f"{v:.4f}" for v in m) + " |")
+    print(f"\n{wall:.0f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
