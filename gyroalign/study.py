@@ -82,7 +82,7 @@ LABELS = {
     "oracle": "oracle: bias KF tuned per scenario on truth",
     "fuzzy_ekf": "fuzzy EKF, the thesis's (dyn. comp. 1+2)", "ekf_fixed": "EKF fixed Q/R (dyn. comp. 1+2)",
     "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)",
-    "fk": "forward kinematics only (backlash-compensated, the best chain's)",
+    "fk": "forward kinematics only (play and deflection out, the best chain's)",
     "fk_encoders": "forward kinematics of the raw encoders (the thesis's chain)",
     "gyro_static": "gyro only, static compensation + alignment", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
     "complementary": "peer: complementary filter", "mahony": "peer: ahrs Mahony (vectors from FK)",
@@ -656,8 +656,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
          f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
          "through the five FMUs of the SSP system (Gauss-Seidel): the best chain (static compensation online "
-         "and the gyro alignment K̂⁻¹ of `gyroalign align`) with the estimator FMU as `bias_kf`, and the thesis's "
-         "chain (dynamic compensation 1+2 over one motion period on the motion's axis) with its fuzzy EKF. "
+         "and the gyro alignment K̂⁻¹ of `gyroalign align`, the FK with the transmissions' play and quasi-static "
+         "deflection taken out: experiments.BEST_PLATFORM) with the estimator FMU as `bias_kf`, and the thesis's "
+         "chain (dynamic compensation 1+2 over one motion period on the motion's axis, the FK of the raw "
+         "encoders) with its fuzzy EKF. "
          "The other settings of the estimator (adaptive_bias_kf, the oracle, "
          "the fixed and ratio weightings) re-step its core, which equals the FMU bit for bit (`gyroalign validate`), "
          "on the co-simulated signals of the same run; FK, the gyro-only stages and the peers (benchmark code, "
@@ -691,26 +693,24 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
           "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one frozen"
-          " tuning for nine motions cannot be at every per-scenario optimum. bias_kf is below it where its FK model "
-          "pays: the FK's lead (taken out of its own samples, fk_delay), R from rest to motion, and R growing with "
-          "the rate about each axis (fk_error_rate), which lowers the gain of the moving axis only, the more the "
-          "faster it moves (the yaw sine, which wants a far lower yaw gain, and the 2.2 s pitch sine). It is above it"
-          " on the cueing profile, where the rate term raises R while the FK is no worse (the profile's 6–12 Hz "
-          "rumble and its ramps): the tuning trades it for the sines (gyroalign_components/fuzzy_ekf/README.md). "
-          "Heave, above it last round with the lead taken through the gyro rate (fk_lead, which carries the parasitic"
-          " tilts the heave excites and the FK does not see into the measurement model), is now level with it.",
+          " tuning for nine motions cannot be at every per-scenario optimum. On the best chain's FK (the "
+          "transmissions' play and quasi-static deflection taken out, experiments.BEST_PLATFORM) the FK's lead is "
+          "gone (fk_delay 0) and the rate term is small (fk_error_rate 2 ms on pitch), so bias_kf is a KF with R "
+          "from rest to motion: level with the oracle where one gain suits (0.99–1.04×), below it at rest (its R "
+          "there is the FK's own), above it where the motion wants another gain: the cueing profile, whose bumps "
+          "and rumble make the FK's error large on every axis (the oracle picks fk_error 0.07° on all three, the "
+          "sines want 0.05° on roll and yaw), and the 2.2 s sine.",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
-          "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. On heave, "
-          "the profile and multisine the FK error bias_kf does not model (the ringing the heave excites, the "
-          "profile's rumble, the multisine's broadband transmission deflection) leaves it level with the "
-          "equally informed filterpy KF and complementary filter; a first- and a second-order (resonant) "
-          "shaping state were measured and do not give the margin (gyroalign_components/fuzzy_ekf/README.md). "
-          "`python benchmarks/fk_error_regression.py` fits the FK's error on the last 0.27 s of the FK's and the "
-          "gyro's signals (a causal linear filter, trained on other seed pairs): it is level with bias_kf, better on "
-          "some pairs and worse on others, so that linear model of those signals does not give the margin either.",
+          "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. That "
+          "offset is in every estimator's error on every motion (the SD table above takes it out: 0.89–1.04× the "
+          "best peer). What the FK's error has left after the joint-space compensation is the ringing of the "
+          "transmissions and the plate (3–12 Hz) that the encoders do not see; a linear KF with a low gain lets "
+          "the gyro carry that band, and the filterpy KF, tuned on the same FK and pairs, is such a filter, so "
+          "bias_kf's margin over it is small; first- and second-order (resonant) shaping states for that ringing "
+          "were measured and do not give it (gyroalign_components/fuzzy_ekf/README.md).",
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
-          "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error), and the delayed "
-          "FK (fk_delay) is the FK itself there: the estimate is FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
+          "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error): the estimate is "
+          "FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
           "- biases: no causal estimator can meet 10 % on the statically compensated rates. What is left of the "
           "bias after the rest window's mean is the bias instability (a Gauss-Markov process of SD B/0.617 = 81 °/h, "
           "τ_B = 20 s) and the rate random walk, seen through the gyro's white noise N = 0.05 °/√s. Even with "
