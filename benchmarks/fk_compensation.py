@@ -6,7 +6,8 @@ motion, and a compliance (transmission_frequency, 3–5.3 Hz), so the load defle
 acceleration. Platform.fk_backlash (the play operator) and fk_compliance (q − ā/ω²) take them out; the
 best chain has both with the platform's values (experiments.BEST_PLATFORM). Per scenario of
 gyroalign.study and seed pair, the best chain as the study runs it with the FK of the raw encoders, with
-the play taken out, with both, and with both set 20 % off (play and frequencies × 0.8 and × 1.2). Prints
+the play taken out, with both, with both set 20 % off (play and frequencies × 0.8 and × 1.2), and with
+both and fk_compliance_cutoff 2.5 Hz instead of 5 (less of the encoders' quantisation, more lag). Prints
 per estimator the RMS norm (°, mean over the pairs): FK, bias_kf with BEST_KF (tuned on the best chain's
 FK), with last round's study.DELAY_KF (tuned on the raw one: the play's lead in fk_delay), and the filterpy
 peer with its frozen tuning.
@@ -21,7 +22,8 @@ from gyroalign import chain, experiments, peers, scoring, study
 
 BEST = experiments.BEST_PLATFORM
 FKS = {"raw encoders": {}, "play out": {"fk_backlash": BEST["fk_backlash"]}, "play and deflection out": BEST,
-       **{f"both × {k}": {n: [k * x for x in v] for n, v in BEST.items()} for k in (0.8, 1.2)}}
+       **{f"both × {k}": {n: [k * x for x in v] for n, v in BEST.items()} for k in (0.8, 1.2)},
+       "both, cut-off 2.5 Hz": {**BEST, "fk_compliance_cutoff": 2.5}}
 ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf (DELAY_KF)", "filterpy KF")
 
 

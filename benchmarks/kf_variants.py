@@ -21,7 +21,7 @@ VARIANTS = {
     "BEST_KF": {},
     "last round's, tuned on the raw encoders' FK (study.DELAY_KF: fk_delay 2.5/3.5/2.5 ms)": study.DELAY_KF,
     "the lead through the gyro rate (study.GYRO_LEAD_KF: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
-        {**study.GYRO_LEAD_KF, "fk_delay": [0.0] * 3},
+        study.GYRO_LEAD_KF,
     "fk_delay 2.5 ms": {"fk_delay": [0.0025] * 3},
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},

@@ -87,9 +87,10 @@ EXPERIMENTS = {
                           "platform": FK_THESIS}),
         *(Experiment(name, (), f"Alignment (§3.1): {scenario[:-4]} sine, raw gyro rates, no correction",
                      alignment.STOP_TIME, alignment.run_params(scenario)) for name, scenario in alignment.RUNS),
-        *(Experiment(f"best_{name}", (), f"{what}, the best chain: static compensation, the FK without the transmissions' play and deflection "
-                     "and the bias KF", 60.0, {"motion_profile": motion, "compensator": BEST_COMPENSATOR,
-                                               "fuzzy_ekf": BEST_KF, "platform": BEST_PLATFORM})
+        *(Experiment(f"best_{name}", (), f"{what}, the best chain: static compensation, the FK without the "
+                     "transmissions' play and deflection and the bias KF", 60.0,
+                     {"motion_profile": motion, "compensator": BEST_COMPENSATOR, "fuzzy_ekf": BEST_KF,
+                      "platform": BEST_PLATFORM})
           for name, what, motion in (("pitch_sin", "Pitch sine", _PITCH),
                                      ("multisine", "Multisine motion", {"scenario": "multisine"}),
                                      ("profile", "Recorded-style cueing profile", {"scenario": "csv",

@@ -131,9 +131,8 @@ def score_of(r, est: np.ndarray):
     the FK is the FK's static geometry offset, which none can see)."""
     t = r["time"]
     keep = t >= t[scoring.start_index(r)] + SKIP
-    s = scoring.error_stats(t[keep], est[keep], vec(r, scoring.TRUTH)[keep])
-    e = wrap_angle(est[keep] - vec(r, scoring.TRUTH)[keep]) / DEG
-    return s.rms, s.max, e.std(axis=0)
+    e = wrap_angle(est[keep] - vec(r, scoring.TRUTH)[keep]) * scoring.RAD_TO_DEG
+    return np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0), e.std(axis=0)
 
 
 def bias_check(r, params: dict, after: float = BIAS_TIME) -> tuple[np.ndarray, np.ndarray]:
@@ -185,7 +184,7 @@ def bias_bound(arw, bias_instability, corr_time, rrw, dt: float = DT) -> np.ndar
 
 
 def scores(r, run: str, oracle_ekf: dict | None) -> dict:
-    """estimator -> (RMS, max) of one record of the co-simulated ``run`` and the estimators re-stepped
+    """estimator -> (RMS, max, SD) of one record of the co-simulated ``run`` and the estimators re-stepped
     on it; the bias_kf run also scores FK, the static gyro and the peers on its signals, the
     fuzzy_ekf run the FK of the raw encoders and the dynamically compensated gyro."""
     out = {run: score_of(r, vec(r, "fuzzy_ekf.att_est"))}
@@ -229,7 +228,7 @@ def rerun_rms(base: np.ndarray, ekf: dict) -> np.ndarray:
 
 
 def chain_scores(scenario: str, seeds, stop_time: float = STOP, oracle_ekf: dict | None = None) -> dict:
-    """Every estimator's (RMS, max) on one scenario and seed pair through the chain (the
+    """Every estimator's (RMS, max, SD) on one scenario and seed pair through the chain (the
     co-simulation's cores, bit for bit): the reduced study of the tests."""
     out = {}
     for run in COSIM:
@@ -702,8 +701,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "sines want 0.05° on roll and yaw), and the 2.2 s sine.",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. That "
-          "offset is in every estimator's error on every motion (the SD table above takes it out: 0.89–1.04× the "
-          "best peer). What the FK's error has left after the joint-space compensation is the ringing of the "
+          "offset is in every estimator's error on every motion (the SD table above takes it out: 0.89–1.04× "
+          "the best peer on the eight motions). What the FK's error has left after the joint-space compensation "
+          "is the ringing of the "
           "transmissions and the plate (3–12 Hz) that the encoders do not see; a linear KF with a low gain lets "
           "the gyro carry that band, and the filterpy KF, tuned on the same FK and pairs, is such a filter, so "
           "bias_kf's margin over it is small; first- and second-order (resonant) shaping states for that ringing "

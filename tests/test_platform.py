@@ -285,6 +285,18 @@ def test_fk_compliance_takes_the_quasi_static_deflection_out_of_the_fk():
     assert np.array_equal(Y, Y0)
 
 
+def test_fk_compliance_acceleration_is_exact_on_a_parabola_through_changes_of_the_step():
+    """q = ½ a t² sampled at uneven steps: the second difference over the mean of the two steps is a
+    exactly (with the low-pass at 1 kHz, α = 1 at these steps), so the correction is −a/ω²."""
+    plat = Platform(fk_compliance=[4.0] * 6, fk_compliance_cutoff=1000.0)
+    a, t = 0.3, 0.0
+    for dt in (0.01, 0.01, 0.005, 0.02, 0.01, 0.0025, 0.01):
+        t += dt
+        out = plat._quasi_static([0.5 * a * t * t] * 6, dt)
+    assert np.allclose(plat.fk_a, a, rtol=1e-8)
+    np.testing.assert_allclose(np.array(out) - 0.5 * a * t * t, -a / (2 * math.pi * 4.0) ** 2, rtol=1e-6)
+
+
 def test_encoders_see_the_motor_side_truth_moves_with_the_load_side():
     _, _, plat = pitch_run(4.0)
     q_motor, q_load = np.array(plat.q), np.array(plat.q_load)
@@ -387,6 +399,7 @@ def test_saturation_flags_and_clamps():
     ({"rail_direction": 0.0}, r"geometry \(rail_radius, rail_direction, joint_radius, home_height\)"),
     ({"joint_radius": float("nan")}, "joint_radius"), ({"servo_bandwidth": [8, 9, 10, 15, 0, 19]}, "servo_bandwidth"),
     ({"leg_max": 0.40}, "leg_max"), ({"fk_tol": -1.0}, "fk_tol"), ({"home_height": 0.8}, r"leg_min, leg_max"),
+    ({"fk_compliance": [4.0, 4.0, 4.0, 0.0, 0.0, 0.1]}, "fk_compliance"),
 ])
 def test_bad_parameters(kw, name):
     with pytest.raises(ParameterError, match=rf"parameter {name}"):
@@ -404,9 +417,10 @@ def test_seed_reproducible_and_reset():
     assert np.array_equal(again, a)
 
 
-def test_state_round_trip_continues_bit_identically():
+@pytest.mark.parametrize("kw", [{}, {"fk_backlash": [0.3e-3] * 6, "fk_compliance": list(TRANSMISSION_FREQUENCY)}])
+def test_state_round_trip_continues_bit_identically(kw):
     prof = MotionProfile(scenario="multisine", t_rest=0.2, t_ramp=0.5)
-    plat = Platform()
+    plat = Platform(**kw)
     for k in range(100):
         plat.step(k * T, T, prof.pose((k + 1) * T)[0])
     s = plat.get_state()

@@ -22,14 +22,15 @@ def norms(request):
 
 def test_headline_ordering(norms):
     """On non-periodic motion the bias filter beats FK, the thesis's fuzzy EKF (by 2×), the gyro alone
-    and the ahrs peers; the thesis's chain is worse than FK alone there (dynamic compensation removes
-    real motion). (Against the complementary filter and filterpy's KF it is within ±10 %, either
-    way: results/estimators.md.)"""
+    and the ahrs peers; the thesis's chain is worse than its own FK (the raw encoders') there (dynamic
+    compensation removes real motion), and the best chain's FK, the play and the deflection out, is
+    better than that one. (Against filterpy's KF on the same FK it is within ±10 %, either way:
+    results/estimators.md.)"""
     n, _ = norms
     best = n["bias_kf"]
     assert best < n["fk"] and best <= 0.5 * n["fuzzy_ekf"] and best < 0.3 * n["gyro_static"]
     assert best < min(n["mahony"], n["madgwick"])
-    assert n["fuzzy_ekf"] > n["fk"]
+    assert n["fuzzy_ekf"] > n["fk_encoders"]
 
 
 def test_bias_filter_is_never_worse_than_fk_on_an_axis(norms):

@@ -10,7 +10,9 @@ Jacobian); a lightly damped structural mode deflects the plate from it
 (driven by the mechanism's angular acceleration). The motor-side joints are
 quantised (encoders, linear scales) and the forward kinematics of the nominal
 geometry (Newton with the numerical Jacobian, warm-started) gives the
-measured pose: it sees the servos' asynchrony, not what happens after them. The true body rate is the
+measured pose: it sees the servos' asynchrony, not what happens after them
+unless it takes the play (fk_backlash) and the quasi-static deflection
+(fk_compliance) of the transmissions out of the encoder values. The true body rate is the
 step mean from the true attitude's increment (rotation_rate), so it integrates to the true attitude. The
 step runs in plain Python floats (see kinematics.py).
 """
@@ -33,6 +35,7 @@ TRUTH_TOL = 1e-12  # estimated remaining error at which the real mechanism's pos
 MAX_CONDITION = 1e6  # a home-pose joint Jacobian worse than this is a singular geometry
 BACKLASH = (0.3e-3,) * 6  # m: play of screw, nut, couplings and joints of a lab machine
 TRANSMISSION_FREQUENCY = (4.0, 4.6, 5.3, 3.0, 3.5, 4.1)  # Hz: all different, so the load sides are not in sync
+MIN_FREQUENCY = 0.5  # Hz: the lowest transmission frequency (and fk_compliance other than 0)
 FK_SOURCES = ("encoders", "command")
 MODE_AXES = (math.pi / 6, 0.0, math.pi / 6)  # rad: plate + payload principal axes turned 30° (roll), 30° (yaw)
 
@@ -62,7 +65,7 @@ class Platform(Core):
              BACKLASH, shape=(6,), display_unit="mm", labels=JOINTS, min=0.0, max=5e-3),
         Port("transmission_frequency", "parameter", "natural frequency of each actuator's transmission "
              "compliance (load against motor side)", "Hz", TRANSMISSION_FREQUENCY, shape=(6,), labels=JOINTS,
-             min=0.5, max=5000.0),
+             min=MIN_FREQUENCY, max=5000.0),
         Port("transmission_damping", "parameter", "damping ratio of each actuator's transmission compliance", "1",
              (0.02,) * 6, shape=(6,), labels=JOINTS, min=1e-3, max=10.0),
         Port("transmission_travel", "parameter", "largest deflection of a transmission compliance (it bottoms out)",
@@ -89,8 +92,8 @@ class Platform(Core):
              display_unit="mm", labels=JOINTS, min=0.0, max=5e-3),
         Port("fk_compliance", "parameter", "natural frequency f of each transmission compliance the FK takes out of "
              "its joint values quasi-statically (fk_source = encoders, after fk_backlash): it reads q - a/(2 pi f)^2, "
-             "a their acceleration (second difference, low-passed at fk_compliance_cutoff); 0: none", "Hz",
-             (0.0,) * 6, shape=(6,), labels=JOINTS, min=0.0, max=5000.0),
+             "a their acceleration (second difference, low-passed at fk_compliance_cutoff); 0: none, else >= 0.5 Hz",
+             "Hz", (0.0,) * 6, shape=(6,), labels=JOINTS, min=0.0, max=5000.0),
         Port("fk_compliance_cutoff", "parameter", "cut-off of the first-order low-pass on fk_compliance's joint "
              "accelerations", "Hz", 5.0, min=0.01, max=1000.0),
         Port("seed", "parameter", "seed of the real mechanism's geometry error", "", 0, type="Integer",
@@ -145,10 +148,13 @@ class Platform(Core):
         self.mode_axes = kin.rotation(*p["mode_axes"].tolist())
         self.resolution = p["resolution"].tolist()
         self.fk_args = (p["fk_tol"], p["fk_max_iter"], p["fk_jacobian_step"])
-        encoders = p["fk_source"] == "encoders"  # the command's FK has no play and no compliance
-        self.fk_half = [0.5 * b for b in p["fk_backlash"].tolist()] if encoders and p["fk_backlash"].any() else None
+        self.require("fk_compliance", all(f == 0.0 or f >= MIN_FREQUENCY for f in p["fk_compliance"].tolist()),
+                     f"each must be 0 (none) or a transmission frequency, >= {MIN_FREQUENCY:g} Hz")
+        self.fk_encoders = p["fk_source"] == "encoders"  # the command's FK has no play and no compliance
+        self.fk_half = ([0.5 * b for b in p["fk_backlash"].tolist()]
+                        if self.fk_encoders and p["fk_backlash"].any() else None)
         self.fk_flex = ([1.0 / (2.0 * math.pi * f) ** 2 if f > 0.0 else 0.0 for f in p["fk_compliance"].tolist()]
-                        if encoders and p["fk_compliance"].any() else None)  # 1/ω² per actuator
+                        if self.fk_encoders and p["fk_compliance"].any() else None)  # 1/ω² per actuator
         self.transmission = Transmission(p["backlash"], p["transmission_frequency"], p["transmission_damping"],
                                          p["transmission_travel"])
         self._discretise(0.01)
@@ -171,6 +177,7 @@ class Platform(Core):
         self.q_load = list(self.q)
         self.q_play = [round(v / r) * r for v, r in zip(self.q, self.resolution)]  # fk_backlash's driven ends
         self.fk_q, self.fk_v, self.fk_a = list(self.q_play), [0.0] * 6, [0.0] * 6  # fk_compliance's q, q̇, low-passed q̈
+        self.fk_dt = 0.0  # the step that gave fk_v
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
@@ -223,7 +230,7 @@ class Platform(Core):
         the play operator of fk_backlash and the quasi-static compliance of fk_compliance, if any) or of the
         commanded joints q_cmd (command), tracked from the last good FK pose (kinematics.ForwardKinematics.track)."""
         q_meas = [round(v / r) * r for v, r in zip(self.q, self.resolution)]
-        q_fk = q_meas if self.p["fk_source"] == "encoders" else q_cmd
+        q_fk = q_meas if self.fk_encoders else q_cmd
         if self.fk_half:
             self.q_play = [min(max(b, q - h), q + h) for b, q, h in zip(self.q_play, q_meas, self.fk_half)]
             q_fk = self.q_play
@@ -234,11 +241,12 @@ class Platform(Core):
 
     def _quasi_static(self, q: list, dt: float) -> list[float]:
         """The load side of a compliance driven quasi-statically, q_L ≈ q − ā/ω² (ë + 2ζωė + ω²e = −q̈ well
-        below ω): v = Δq/dt, a = Δv/dt, ā += α(a − ā) with α = 1 − exp(−2π f_c dt)."""
+        below ω): v = Δq/dt, a = Δv/(½(dt + dt_prev)), ā += α(a − ā) with α = 1 − exp(−2π f_c dt)."""
         alpha = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
         v = [(a - b) / dt for a, b in zip(q, self.fk_q)]
-        self.fk_a = [m + alpha * ((w - w0) / dt - m) for m, w, w0 in zip(self.fk_a, v, self.fk_v)]
-        self.fk_q, self.fk_v = list(q), v
+        span = 0.5 * (dt + self.fk_dt) if self.fk_dt else dt
+        self.fk_a = [m + alpha * ((w - w0) / span - m) for m, w, w0 in zip(self.fk_a, v, self.fk_v)]
+        self.fk_q, self.fk_v, self.fk_dt = list(q), v, dt
         return [x - m * k for x, m, k in zip(q, self.fk_a, self.fk_flex)]
 
     @property
