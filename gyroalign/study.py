@@ -698,7 +698,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "from rest to motion: level with the oracle where one gain suits (0.99–1.04×), below it at rest (its R "
           "there is the FK's own), above it where the motion wants another gain: the cueing profile, whose bumps "
           "and rumble make the FK's error large on every axis (the oracle picks fk_error 0.07° on all three, the "
-          "sines want 0.05° on roll and yaw), and the 2.2 s sine.",
+          "sines want 0.05° on roll and yaw), and the 2.2 s sine. The tuning's cost, Σ RMS/RMS_FK, also weighs "
+          "the profile least (its FK error is the largest): on the tuning pairs the retune on this FK traded the "
+          "profile (0.0455 → 0.0518°) for the sines (`--ablation`).",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. That "
           "offset is in every estimator's error on every motion (the SD table above takes it out: 0.89–1.04× "
