@@ -25,6 +25,8 @@ VARIANTS = {
     "fk_delay 2.5 ms": {"fk_delay": [0.0025] * 3},
     "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
     "scale_error 0.012": {"scale_error": [0.012] * 3},
+    "scale_error 0.02": {"scale_error": [0.02] * 3},
+    "fk_error 0.07° on every axis (the profile's oracle)": {"fk_error": [0.07 * DEG] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
     "bias_sigma0 50 °/h (the default)": {"bias_sigma0": [50 * DEG / 3600] * 3},
 }
