@@ -33,14 +33,15 @@ def test_gauss_seidel_equals_the_monolithic_chain_bit_for_bit(pitch_gs):
     assert pitch_gs["platform.att_true[2]"].std() > 0.05  # the pitch sine really ran
 
 
-@pytest.mark.parametrize("name", ["best_multisine"])
+@pytest.mark.parametrize("name", ["best_pitch_sin", "best_multisine", "best_profile"])
 def test_the_best_chain_co_simulated_equals_the_monolithic_chain_bit_for_bit(ssp_dir, name):
     """The best chain (the FK's play and quasi-static deflection out, the bias KF): the FMUs give the
     chain's bits, through the rise of running (5 s) and 3 s of motion."""
     ref = chain.run_chain(experiments.get(name).params, 8.0)
     cosim = master.simulate(ssp_dir / f"{name}.ssp", stop_time=8.0, progress=False)
     assert [f for f in ref.dtype.names if not np.array_equal(ref[f], cosim[f])] == []
-    assert ref["platform.att_fk[2]"].std() > 0.01 and ref["fuzzy_ekf.bias_est[2]"].std() > 0
+    assert max(ref[f"platform.att_true[{i}]"].std() for i in (1, 2, 3)) > 5e-4  # it moved (the profile starts slowly)
+    assert ref["fuzzy_ekf.bias_est[2]"].std() > 0
 
 
 def _libcosim(ssp, stop_time, fields):
