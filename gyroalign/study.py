@@ -697,8 +697,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "gone (fk_delay 0) and the rate term is small (fk_error_rate 2 ms on pitch), so bias_kf is a KF with R "
           "from rest to motion: level with the oracle where one gain suits (0.99–1.04×), below it at rest (its R "
           "there is the FK's own), above it where the motion wants another gain: the cueing profile, whose bumps "
-          "and rumble make the FK's error large on every axis (the oracle picks fk_error 0.07° on all three, the "
-          "sines want 0.05° on roll and yaw), and the 2.2 s sine. The tuning's cost, Σ RMS/RMS_FK, also weighs "
+          "and rumble make the FK's error large on every axis (its oracle picks fk_error 0.07° on all three, "
+          "as the 2.2 s sine's does; the other sines' oracles pick 0.04° on roll, BEST_KF has 0.05 / 0.07 / "
+          "0.05°), and the 2.2 s sine. The tuning's cost, Σ RMS/RMS_FK, also weighs "
           "the profile least (its FK error is the largest): on the tuning pairs the retune on this FK traded the "
           "profile (0.0455 → 0.0518°) for the sines (`--ablation`).",
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
