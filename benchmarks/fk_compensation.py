@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyroalign import chain, experiments, peers, scoring, study
+from gyroalign import chain, experiments, study
 
 BEST = experiments.BEST_PLATFORM
 FKS = {"raw encoders": {}, "play out": {"fk_backlash": BEST["fk_backlash"]}, "play and deflection out": BEST,
@@ -29,12 +29,12 @@ ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf (DELAY_KF)", "filterpy KF")
 
 def norms(record) -> list[float]:
     """RMS norms (°) of FK, bias_kf with BEST_KF and with DELAY_KF, and the filterpy peer on one record."""
-    u, z, k0 = study.vec(record, "compensator.rate_comp"), study.vec(record, "platform.att_fk"), \
-        scoring.start_index(record)
-    peer = peers.PEERS["filterpy_kf"](u, z, study.DT, k0, **peers.TUNED["filterpy_kf"])
-    rms = (study.score_of(record, z)[0], study.score_of(record, study.vec(record, "fuzzy_ekf.att_est"))[0],
-           study.rerun_rms(record, study.DELAY_KF), study.score_of(record, peer)[0])
-    return [float(np.linalg.norm(v)) for v in rms]
+    def rms(att):
+        return study.score_of(record, att)[0]
+
+    return [float(np.linalg.norm(v)) for v in (
+        rms(study.vec(record, "platform.att_fk")), rms(study.vec(record, "fuzzy_ekf.att_est")),
+        study.rerun_rms(record, study.DELAY_KF), rms(study.peer_estimate(record, "filterpy_kf")))]
 
 
 def task(args) -> tuple:

@@ -135,6 +135,13 @@ def score_of(r, est: np.ndarray):
     return np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0), e.std(axis=0)
 
 
+def peer_estimate(r, name: str, kw: dict | None = None) -> np.ndarray:
+    """The attitude (n, 3) of peer ``name`` (its frozen tuning, or ``kw``) on record r's compensated rates and
+    FK, from the rise of ``running``."""
+    u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
+    return peers.PEERS[name](u, z, DT, k0, **(peers.TUNED[name] if kw is None else kw))
+
+
 def bias_check(r, params: dict, after: float = BIAS_TIME) -> tuple[np.ndarray, np.ndarray]:
     """(estimated, true) gyro bias per axis ``after`` s after the rise of run r with ``params``. True:
     the rate-independent part of the error of the rate the filter sees, e = rate_comp − rate_true ≈
@@ -195,9 +202,8 @@ def scores(r, run: str, oracle_ekf: dict | None) -> dict:
     if run == "bias_kf":
         out["fk"] = score_of(r, vec(r, "platform.att_fk"))
         out["gyro_static"] = score_of(r, vec(r, "compensator.att_gyro"))
-        u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
         for name in PEERS:
-            out[name] = score_of(r, peers.PEERS[name](u, z, DT, k0, **peers.TUNED[name]))
+            out[name] = score_of(r, peer_estimate(r, name))
     else:
         out["fk_encoders"] = score_of(r, vec(r, "platform.att_fk"))
         out["gyro_dyn"] = score_of(r, vec(r, "compensator.att_gyro"))
@@ -300,9 +306,7 @@ def _rerun_task(args) -> np.ndarray:
 
 def _peer_task(args) -> np.ndarray:
     i, name, kw = args
-    r = _BASES[i]
-    u, z, k0 = vec(r, "compensator.rate_comp"), vec(r, "platform.att_fk"), scoring.start_index(r)
-    return score_of(r, peers.PEERS[name](u, z, DT, k0, **kw))[0]
+    return score_of(_BASES[i], peer_estimate(_BASES[i], name, kw))[0]
 
 
 def oracle(scenario: str) -> dict:

@@ -23,9 +23,8 @@ def norms(request):
 def test_headline_ordering(norms):
     """On non-periodic motion the bias filter beats FK, the thesis's fuzzy EKF (by 2×), the gyro alone
     and the ahrs peers; the thesis's chain is worse than its own FK (the raw encoders') there (dynamic
-    compensation removes real motion), and the best chain's FK, the play and the deflection out, is
-    better than that one. (Against filterpy's KF on the same FK it is within ±10 %, either way:
-    results/estimators.md.)"""
+    compensation removes real motion). (Against filterpy's KF on the same FK it is within ±10 %, either
+    way: results/estimators.md.)"""
     n, _ = norms
     best = n["bias_kf"]
     assert best < n["fk"] and best <= 0.5 * n["fuzzy_ekf"] and best < 0.3 * n["gyro_static"]
