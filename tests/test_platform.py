@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import signal
 from scipy.linalg import expm as scipy_expm
 
 from gyroalign_components.common.core import ParameterError
@@ -11,7 +12,7 @@ from gyroalign_components.common.ports import EULER
 from gyroalign_components.common.rotation import euler_from_quat, quat_from_euler, quat_step, rot_zyx
 from gyroalign_components.motion_profile.core import MotionProfile
 from gyroalign_components.platform import kinematics as kin
-from gyroalign_components.platform.core import TRANSMISSION_FREQUENCY, Platform
+from gyroalign_components.platform.core import MODE_FREQUENCY, TRANSMISSION_FREQUENCY, Platform
 from gyroalign_components.platform.geometry import three_rail
 from gyroalign_components.platform.servo import ServoBank, second_order
 from gyroalign_components.platform.transmission import Transmission
@@ -285,6 +286,48 @@ def test_fk_compliance_takes_the_quasi_static_deflection_out_of_the_fk():
     assert np.array_equal(Y, Y0)
 
 
+def test_fk_mode_puts_the_plates_quasi_static_deflection_on_the_fk():
+    """A play-free, perfectly built machine with stiff transmissions and the default structural modes
+    (9, 5, 12 Hz along mode_axes): the plate deflects by η = −Vᵀα/ω² from the mechanism, so on the pitch
+    sine the FK is off by that in phase with the motion (the 5 Hz mode: about (0.33/5)² of the pitch) plus
+    the modes' ringing; with fk_mode = mode_frequency the FK puts the quasi-static part on and its error
+    below 2 Hz drops to a fifth, with 20 % too high frequencies to under a half; at rest the FK's attitude
+    is unchanged to its rounding (1e-15 rad) and everything else bit for bit, and with fk_mode 0 all of it."""
+    modal = {**STIFF, "mode_frequency": list(MODE_FREQUENCY)}
+    sos = signal.butter(4, 2.0, fs=1.0 / T, output="sos")
+    low = {}
+    for scale in (None, 1.0, 1.2):
+        kw = {} if scale is None else {"fk_mode": [scale * f for f in MODE_FREQUENCY]}
+        d, _, _ = truth_minus_fk(**modal, **kw)
+        low[scale] = signal.sosfiltfilt(sos, d - d.mean(0), axis=0).std(0)
+    print(f"\nmodal plate: true − FK below 2 Hz, SD {np.round(low[None], 4)} deg, with fk_mode "
+          f"{np.round(low[1.0], 4)}, with 1.2 × the frequencies {np.round(low[1.2], 4)}")
+    assert low[None][1] > 0.01 and low[1.0][1] < 0.2 * low[None][1] and low[1.2][1] < 0.5 * low[None][1]
+    assert np.all(low[1.0] < 0.5 * low[None] + 1e-4)
+    Y, _, _ = pitch_run(1.0, scenario="static", **modal, fk_mode=list(MODE_FREQUENCY))
+    Y0, _, _ = pitch_run(1.0, scenario="static", **modal)
+    assert np.array_equal(np.delete(Y, np.s_[12:15], axis=1), np.delete(Y0, np.s_[12:15], axis=1))
+    assert np.max(np.abs(Y[:, 12:15] - Y0[:, 12:15])) < 1e-14
+    Y, _, _ = pitch_run(1.0, **modal, fk_mode=[0.0] * 3)
+    Y0, _, _ = pitch_run(1.0, **modal)
+    assert np.array_equal(Y, Y0)
+
+
+def test_fk_mode_deflection_is_exact_for_a_constant_angular_acceleration():
+    """The FK's attitude turning about its pitch axis at a constant angular acceleration a (the rotation
+    R_y(½ a t²) sampled at uneven steps, the low-pass at 1 kHz): the second difference of the step-mean
+    rate over the mean of the two steps is a, so with mode_axes 0 the deflection is the pitch mode's
+    −a/ω² about y and the rotation is R_y(½ a t² − a/ω²)."""
+    plat = Platform(fk_mode=[9.0, 5.0, 12.0], mode_axes=[0.0] * 3, fk_compliance_cutoff=1000.0)
+    a, t = 0.3, 0.0
+    for dt in (0.01, 0.01, 0.005, 0.02, 0.01, 0.0025, 0.01):
+        t += dt
+        out = plat._mode_deflected([0.0, 0.5 * a * t * t, 0.0], dt)
+    np.testing.assert_allclose(plat.fm_a, [0.0, a, 0.0], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(out, [0.0, 0.5 * a * t * t - a / (2 * math.pi * 5.0) ** 2, 0.0], rtol=1e-6,
+                               atol=1e-15)
+
+
 def test_fk_compliance_acceleration_is_exact_on_a_parabola_through_changes_of_the_step():
     """q = ½ a t² sampled at uneven steps: the second difference over the mean of the two steps is a
     exactly (with the low-pass at 1 kHz, α = 1 at these steps), so the correction is −a/ω²."""
@@ -400,6 +443,7 @@ def test_saturation_flags_and_clamps():
     ({"joint_radius": float("nan")}, "joint_radius"), ({"servo_bandwidth": [8, 9, 10, 15, 0, 19]}, "servo_bandwidth"),
     ({"leg_max": 0.40}, "leg_max"), ({"fk_tol": -1.0}, "fk_tol"), ({"home_height": 0.8}, r"leg_min, leg_max"),
     ({"fk_compliance": [4.0, 4.0, 4.0, 0.0, 0.0, 0.1]}, "fk_compliance"),
+    ({"fk_mode": [9.0, 0.0, 0.2]}, "fk_mode"),
 ])
 def test_bad_parameters(kw, name):
     with pytest.raises(ParameterError, match=rf"parameter {name}"):
@@ -417,7 +461,8 @@ def test_seed_reproducible_and_reset():
     assert np.array_equal(again, a)
 
 
-@pytest.mark.parametrize("kw", [{}, {"fk_backlash": [0.3e-3] * 6, "fk_compliance": list(TRANSMISSION_FREQUENCY)}])
+@pytest.mark.parametrize("kw", [{}, {"fk_backlash": [0.3e-3] * 6, "fk_compliance": list(TRANSMISSION_FREQUENCY),
+                                     "fk_mode": list(MODE_FREQUENCY)}])
 def test_state_round_trip_continues_bit_identically(kw):
     prof = MotionProfile(scenario="multisine", t_rest=0.2, t_ramp=0.5)
     plat = Platform(**kw)

@@ -12,7 +12,8 @@ quantised (encoders, linear scales) and the forward kinematics of the nominal
 geometry (Newton with the numerical Jacobian, warm-started) gives the
 measured pose: it sees the servos' asynchrony, not what happens after them
 unless it takes the play (fk_backlash) and the quasi-static deflection
-(fk_compliance) of the transmissions out of the encoder values. The true body rate is the
+(fk_compliance) of the transmissions out of the encoder values and puts the
+structural modes' quasi-static deflection (fk_mode) on its attitude. The true body rate is the
 step mean from the true attitude's increment (rotation_rate), so it integrates to the true attitude. The
 step runs in plain Python floats (see kinematics.py).
 """
@@ -35,6 +36,7 @@ TRUTH_TOL = 1e-12  # estimated remaining error at which the real mechanism's pos
 MAX_CONDITION = 1e6  # a home-pose joint Jacobian worse than this is a singular geometry
 BACKLASH = (0.3e-3,) * 6  # m: play of screw, nut, couplings and joints of a lab machine
 TRANSMISSION_FREQUENCY = (4.0, 4.6, 5.3, 3.0, 3.5, 4.1)  # Hz: all different, so the load sides are not in sync
+MODE_FREQUENCY = (9.0, 5.0, 12.0)  # Hz: the plate and payload's structural modes (along MODE_AXES)
 MIN_FREQUENCY = 0.5  # Hz: the lowest transmission frequency (and fk_compliance other than 0)
 FK_SOURCES = ("encoders", "command")
 MODE_AXES = (math.pi / 6, 0.0, math.pi / 6)  # rad: plate + payload principal axes turned 30° (roll), 30° (yaw)
@@ -73,7 +75,7 @@ class Platform(Core):
         Port("geometry_error", "parameter", "standard deviation of each real rail end and joint coordinate "
              "from the nominal", "m", 0.05e-3, display_unit="mm", min=0.0, max=5e-3),
         Port("mode_frequency", "parameter", "natural frequency of each structural mode (along mode_axes)", "Hz",
-             (9.0, 5.0, 12.0), shape=(3,), labels=EULER, min=0.5, max=5000.0),
+             MODE_FREQUENCY, shape=(3,), labels=EULER, min=MIN_FREQUENCY, max=5000.0),
         Port("mode_damping", "parameter", "damping ratio of the structural mode", "1",
              (0.03, 0.03, 0.03), shape=(3,), labels=EULER, min=1e-3, max=10.0),
         Port("mode_axes", "parameter", "Z-Y-X angles of the structural modes' axes from the body axes", "rad",
@@ -94,8 +96,12 @@ class Platform(Core):
              "its joint values quasi-statically (fk_source = encoders, after fk_backlash): it reads q - a/(2 pi f)^2, "
              "a their acceleration (second difference, low-passed at fk_compliance_cutoff); 0: none, else >= 0.5 Hz",
              "Hz", (0.0,) * 6, shape=(6,), labels=JOINTS, min=0.0, max=5000.0),
-        Port("fk_compliance_cutoff", "parameter", "cut-off of the first-order low-pass on fk_compliance's joint "
-             "accelerations", "Hz", 5.0, min=0.01, max=1000.0),
+        Port("fk_mode", "parameter", "natural frequency f of each structural mode (along mode_axes) whose quasi-static "
+             "deflection the FK puts on its attitude: R_fk R(V d), d = -V^T alpha/(2 pi f)^2, alpha the FK attitude's "
+             "angular acceleration (second difference of its step-mean body rate, low-passed at fk_compliance_cutoff); "
+             "0: none, else >= 0.5 Hz", "Hz", (0.0,) * 3, shape=(3,), labels=EULER, min=0.0, max=5000.0),
+        Port("fk_compliance_cutoff", "parameter", "cut-off of the first-order low-pass on the accelerations of "
+             "fk_compliance and fk_mode", "Hz", 5.0, min=0.01, max=1000.0),
         Port("seed", "parameter", "seed of the real mechanism's geometry error", "", 0, type="Integer",
              min=0, max=2**31 - 1),
         Port("pos_cmd", "input", "commanded plate position (the plate above the base: z > 0)", "m",
@@ -150,6 +156,10 @@ class Platform(Core):
         self.fk_args = (p["fk_tol"], p["fk_max_iter"], p["fk_jacobian_step"])
         self.require("fk_compliance", all(f == 0.0 or f >= MIN_FREQUENCY for f in p["fk_compliance"].tolist()),
                      f"each must be 0 (none) or a transmission frequency, >= {MIN_FREQUENCY:g} Hz")
+        self.require("fk_mode", all(f == 0.0 or f >= MIN_FREQUENCY for f in p["fk_mode"].tolist()),
+                     f"each must be 0 (none) or a structural mode's frequency, >= {MIN_FREQUENCY:g} Hz")
+        self.fk_flex_mode = ([1.0 / (2.0 * math.pi * f) ** 2 if f > 0.0 else 0.0 for f in p["fk_mode"].tolist()]
+                             if p["fk_mode"].any() else None)  # 1/ω² per structural mode
         self.fk_encoders = p["fk_source"] == "encoders"  # the command's FK has no play and no compliance
         self.fk_half = ([0.5 * b for b in p["fk_backlash"].tolist()]
                         if self.fk_encoders and p["fk_backlash"].any() else None)
@@ -178,6 +188,7 @@ class Platform(Core):
         self.q_play = [round(v / r) * r for v, r in zip(self.q, self.resolution)]  # fk_backlash's driven ends
         self.fk_q, self.fk_v, self.fk_a = list(self.q_play), [0.0] * 6, [0.0] * 6  # fk_compliance's q, q̇, low-passed q̈
         self.fk_dt = 0.0  # the step that gave fk_v
+        self.fm_R, self.fm_w, self.fm_a, self.fm_dt = None, [0.0] * 3, [0.0] * 3, 0.0  # fk_mode's R_fk, ω, low-passed α
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
@@ -237,6 +248,8 @@ class Platform(Core):
         if self.fk_flex and dt > 0.0:
             q_fk = self._quasi_static(q_fk, dt)
         _, it, ok = self.fk.track(q_fk)
+        att = self.fk.X[3:6]  # the last good pose when this solve did not converge
+        self.att_fk = self._mode_deflected(att, dt) if self.fk_flex_mode else list(att)
         return q_meas, it, ok
 
     def _quasi_static(self, q: list, dt: float) -> list[float]:
@@ -248,6 +261,23 @@ class Platform(Core):
         self.fk_a = [m + alpha * ((w - w0) / span - m) for m, w, w0 in zip(self.fk_a, v, self.fk_v)]
         self.fk_q, self.fk_v, self.fk_dt = list(q), v, dt
         return [x - m * k for x, m, k in zip(q, self.fk_a, self.fk_flex)]
+
+    def _mode_deflected(self, att: list, dt: float) -> list[float]:
+        """The FK attitude with the structural modes' quasi-static deflection (η̈ + 2ζωη̇ + ω²η = −Vᵀα, η ≈
+        −Vᵀα/ω² well below ω): ω_k = rotation_rate(R_k−1, R_k, dt), a = Δω/(½(dt + dt_prev)), ᾱ += c(a − ᾱ)
+        with c = 1 − exp(−2π f_c dt), R = R_fk·R(V·η)."""
+        R = kin.rotation(*att)
+        if self.fm_R is not None and dt > 0.0:
+            c = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
+            w = rotation_rate(self.fm_R, R, dt)
+            span = 0.5 * (dt + self.fm_dt) if self.fm_dt else dt
+            self.fm_a = [m + c * ((u - u0) / span - m) for m, u, u0 in zip(self.fm_a, w, self.fm_w)]
+            self.fm_w, self.fm_dt = w, dt
+        self.fm_R = R
+        V = self.mode_axes
+        a = self.fm_a  # η = −Vᵀᾱ/ω², δ = V·η
+        eta = [-k * (V[i] * a[0] + V[3 + i] * a[1] + V[6 + i] * a[2]) for i, k in enumerate(self.fk_flex_mode)]
+        return kin.euler_angles(kin.product(R, kin.rotation(*_times3(V, eta))))
 
     @property
     def X_mech(self) -> list[float]:
@@ -268,7 +298,7 @@ class Platform(Core):
         R = self._true_rotation()
         rate = rotation_rate(self.R_prev, R, dt)
         self.R_prev = R
-        return np.array(self.X_mech[:3] + kin.euler_angles(R) + rate + self.fk.X + q_meas
+        return np.array(self.X_mech[:3] + kin.euler_angles(R) + rate + self.fk.X[:3] + self.att_fk + q_meas
                         + [float(it), float(ok), float(saturated)])
 
 
