@@ -39,7 +39,7 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
     assert np.max(np.abs(y[EST] - att[-1])) < 1e-8
 
 
-@pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_corr_time": 0.5,
+@pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_colour_frequency": 4.5,
                                  "scale_error": [0.02] * 3},
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
@@ -62,6 +62,52 @@ def test_covariance_stays_symmetric_positive_definite_over_an_hour(kw):
             assert np.max(np.abs(P - P.T)) <= 1e-12 * np.max(np.abs(P))
             assert np.min(np.linalg.eigvalsh(P)) > 0.0
     assert np.all(np.abs(f.kf.x[3:6] - drift[-1]) < 0.01)  # and it still tracks the biases
+
+
+@pytest.mark.parametrize("f, zeta, T", [(4.5, 0.15, 0.01), (3.0, 0.4, 0.1), (12.0, 0.05, 0.005)])
+def test_resonator_is_the_exact_sampled_oscillator_of_unit_band_pass_sd(f, zeta, T):
+    """Φ_c is scipy's e^{A T} of r̈ + 2ζω ṙ + ω² r = w, and Q_c keeps the sampled process at P_c =
+    diag(1, ω²) (scipy's discrete Lyapunov solution): the band-pass output ṙ/ω has unit SD."""
+    from scipy.linalg import expm, solve_discrete_lyapunov
+
+    from gyroalign_components.fuzzy_ekf.bias_kf import resonator
+    w = 2 * math.pi * f
+    Phi, Qc = resonator(f, zeta, T)
+    np.testing.assert_allclose(Phi, expm(np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]]) * T), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(solve_discrete_lyapunov(Phi, Qc), np.diag([1.0, w * w]), rtol=1e-9, atol=1e-12)
+    assert np.min(np.linalg.eigvalsh(Qc)) > 0.0
+
+
+def test_shaping_state_takes_a_band_pass_fk_error_out():
+    """FK = truth + a 0.1° tone at 4.5 Hz (the transmissions' ringing) + 0.01° white, the gyro with 0.05 °/√s
+    angle random walk: the plain filter (fk_error 0.01°) follows the tone; with the resonant shaping state at
+    4.5 Hz (σ_c 0.1°) the gyro carries that band and the error is under a half on every axis."""
+    T, n = 0.01, 6000
+    rng = np.random.default_rng(5)
+    w, att = motion(n, T)
+    ring = 0.1 * DEG * np.sin(2 * math.pi * 4.5 * np.arange(n) * T)[:, None] * np.array([1.0, -1.0, 0.8])
+    u = np.column_stack([w + rng.normal(0.0, 0.05 * DEG / math.sqrt(T), (n, 3)),
+                         att + ring + rng.normal(0.0, 0.01 * DEG, (n, 3)), np.ones(n)])
+    rms = {}
+    for label, kw in (("plain", {}), ("shaped", {"fk_colour": [0.1 * DEG] * 3, "fk_colour_frequency": 4.5})):
+        f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, **kw)
+        est = np.array([f.step(k * T, T, u[k])[EST] for k in range(n)])
+        rms[label] = np.sqrt(np.mean((est - att)[1000:] ** 2, axis=0)) / DEG
+    print(f"\nFK with a 4.5 Hz tone: RMS plain {np.round(rms['plain'], 4)} deg, shaped {np.round(rms['shaped'], 4)}")
+    assert np.all(rms["shaped"] < rms["plain"] / 2)
+
+
+def test_shaping_state_is_off_at_rest():
+    """At rest (zero rates: motion weight 0) the shaping state gets no noise, so the filter is the plain one:
+    attitude and bias equal to rounding on a noisy FK."""
+    rng = np.random.default_rng(2)
+    z = rng.normal(0.0, 0.01 * DEG, (500, 3))
+    plain = FuzzyEKF(filter="bias_kf")
+    shaped = FuzzyEKF(filter="bias_kf", fk_colour=[0.1 * DEG] * 3, fk_colour_frequency=4.5)
+    for k in range(500):
+        u = np.r_[0.0, 0.0, 0.0, z[k], 1.0]
+        np.testing.assert_allclose(shaped.step(k * 0.01, 0.01, u), plain.step(k * 0.01, 0.01, u), rtol=0, atol=1e-15)
+    assert not shaped.kf.P[6:].any()
 
 
 def test_fk_lead_is_removed_exactly_on_a_noise_free_run():
@@ -190,7 +236,8 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 
 
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
-                                 {"adapt_time": [0.0] * 3}, {"fk_corr_time": -1.0}, {"scale_error": [2.0] * 3},
+                                 {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": -1.0},
+                                 {"fk_colour_damping": 0.0}, {"fk_colour": [-1e-3] * 3}, {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
                                  {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},
                                  {"fk_lead_threshold": -0.001}, {"fk_delay": [-0.001] * 3}, {"fk_delay": [0.2] * 3}])

@@ -1,18 +1,19 @@
 """Bias-augmented attitude Kalman filter (ours, beyond the thesis): Euler angles, gyro biases and an
-optional shaping state for the forward kinematics' coloured error, with a model of the FK's
-motion-correlated error (its lead on the truth and its growth with the motion).
+optional resonant shaping state for the forward kinematics' coloured error (the ringing of the
+transmissions and the plate that the encoders do not see), with a model of the FK's motion-correlated
+error (its lead on the truth and its growth with the motion).
 
-State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error (three
-first-order Gauss-Markov states, only when τ_c > 0); input u = statically compensated rate; measurement
-z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
-    ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = ρ·c                 x⁻ = f(x, u)
-    F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, ρI]]
-    Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, σ_c²(1 − ρ²))     N ARW, B bias instability, K RRW (the
+State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, per axis
+the state [r, ṙ] of r̈ + 2ζ_c ω_c ṙ + ω_c² r = w (only when f_c = ω_c/2π > 0); input u = statically
+compensated rate; measurement z = FK attitude. One step, T = dt:
+    ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u)
+    F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, Φ_c]]
+    Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c)      N ARW, B bias instability, K RRW (the
                                                                       gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
-    h  = a⁻ + g·τ_l∘ȧ + c,  ȧ = E(a)ω                                the FK leads the truth by τ_l (the
+    h  = a⁻ + g·τ_l∘ȧ + ṙ/ω_c,  ȧ = E(a)ω                           the FK leads the truth by τ_l (the
                                                                       encoders sit before the transmissions' play)
-    H  = ∂h/∂x = [I 0 I] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F
+    H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C = [0 1/ω_c] per axis
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise
     z_d,i = z_i(t − d_i)  (d = fk_delay; linear interpolation        the same lead taken out of the FK's
@@ -21,6 +22,11 @@ z = FK attitude. One step, T = dt, ρ = exp(−T/τ_c):
                                                                       load's ringing the FK does not see
     y  = wrap(z_d − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
+The shaping state is a band-pass error, ṙ/ω_c, of SD σ_c (fk_colour) in steady motion: Φ_c = e^{A_c T}, and
+Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c = diag(1, ω_c²), the stationary covariance of unit SD, so the sampled
+process keeps it. It has no power at zero frequency (the FK's slow error is the white R's), it peaks at
+f_c with the width ζ_c, and w_m = m²/(m² + m_0²) (the motion weight of R below) switches it off at
+rest, where the FK does not ring; it starts at 0 at the rise.
 R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
 is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
 transmissions' and the plate's ringing the encoders do not see), growing on axis i by σ_ω,i per unit of
@@ -40,33 +46,48 @@ from collections import deque
 
 import numpy as np
 
+from ..common.linear import zoh
 from .ekf import inv3_sym, process_jacobian, rate_matrix
+
+
+def resonator(frequency: float, damping: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Φ_c, Q_c) of r̈ + 2ζω ṙ + ω² r = w over dt, scaled so that the band-pass output ṙ/ω has unit SD:
+    Φ_c = e^{A T}, Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c = diag(1, ω²), the stationary covariance (var ṙ =
+    ω²·var r and cov(r, ṙ) = 0 for any ζ > 0)."""
+    w = 2.0 * math.pi * frequency
+    Phi, _ = zoh(np.array([[0.0, 1.0], [-w * w, -2.0 * damping * w]]), np.zeros((2, 1)), dt)
+    Pc = np.diag([1.0, w * w])
+    return Phi, Pc - Phi @ Pc @ Phi.T
 
 
 class BiasKF:
     """x, P of the attitude + bias (+ shaping) filter; ``predict`` and ``update`` are one cycle."""
 
-    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, corr_time: float, scale_error,
-                 adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest, motion_threshold: float,
-                 motion_time: float, rate_var, lead_threshold: float = 0.0, fk_delay=(0.0, 0.0, 0.0)):
-        """Per-axis noises as arrays; τ_c = corr_time (0: no shaping state); adapt_time τ_a per axis
-        (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m,
-        rate_var σ_ω² per axis; lead_threshold m_l; fk_delay d per axis."""
-        self.n_c = 3 if corr_time > 0 else 0
+    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency: float,
+                 colour_damping: float, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
+                 motion_threshold: float, motion_time: float, rate_var, lead_threshold: float = 0.0,
+                 fk_delay=(0.0, 0.0, 0.0)):
+        """Per-axis noises as arrays; colour_var σ_c² per axis, colour_frequency f_c (0: no shaping state),
+        colour_damping ζ_c; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r²,
+        motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l; fk_delay d per axis."""
+        self.n_c = 6 if colour_frequency > 0 else 0
         n = 6 + self.n_c
         self.x = np.zeros(n)
         self.x[:3] = x0
-        self.P = np.diag(np.r_[P0, bias_P0, colour_var if self.n_c else []]).astype(float)
-        self.rho = math.exp(-dt / corr_time) if self.n_c else 0.0
-        self.Q = np.diag(np.r_[q_att, q_bias, np.asarray(colour_var) * (1.0 - self.rho**2) if self.n_c else []])
+        self.P = np.diag(np.r_[P0, bias_P0, np.zeros(self.n_c)]).astype(float)
+        self.Q = np.diag(np.r_[q_att, q_bias, np.zeros(self.n_c)])
         self.H0 = np.zeros((3, n))
         self.H0[:, :3] = np.eye(3)
         self.H0a = self.H0.copy()  # [I 0 0]
-        if self.n_c:
-            self.H0[:, 6:] = np.eye(3)
         self.F = np.eye(n)
         if self.n_c:
-            self.F[6:, 6:] *= self.rho
+            Phi, Qc = resonator(colour_frequency, colour_damping, dt)
+            self.Phi_c = Phi
+            self.Q_c = [v * Qc for v in np.asarray(colour_var, dtype=float)]  # σ_c,i²·Q_c per axis
+            for i in range(3):
+                k = 6 + 2 * i
+                self.F[k:k + 2, k:k + 2] = Phi
+                self.H0[i, k + 1] = 1.0 / (2.0 * math.pi * colour_frequency)
         self.lead_T = np.asarray(fk_lead, dtype=float) / dt
         self.R0 = np.asarray(fk_var, dtype=float)
         self.R_rest = np.asarray(fk_var_rest, dtype=float)
@@ -98,10 +119,19 @@ class BiasKF:
         self.da_dot_T = F[:3] - self.H0a
         x[:3] += self.a_dot_T
         self.ms_i += self.mu * (w * w - self.ms_i)
-        x[6:] *= self.rho
         self.P = F @ self.P @ F.T + self.Q
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
+        if self.n_c:
+            x[6:] = (x[6:].reshape(3, 2) @ self.Phi_c.T).ravel()
+            w_m = self.motion_weight()
+            for i, Qc in enumerate(self.Q_c):
+                self.P[6 + 2 * i:8 + 2 * i, 6 + 2 * i:8 + 2 * i] += w_m * Qc
         return singular
+
+    def motion_weight(self) -> float:
+        """w_m = m²/(m² + m_0²), m² the low-passed |ω|² less its ARW part (0 at rest, 1 in motion)."""
+        m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
+        return m2 / (m2 + self.m0_2)
 
     def lead(self, m2: float) -> np.ndarray:
         """g·τ_l/T per axis at the motion m² (g = m²/(m² + m_l²), 1 when m_l = 0)."""

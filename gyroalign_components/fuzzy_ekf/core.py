@@ -83,10 +83,12 @@ class FuzzyEKF(Core):
              start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/s", min=0.0, **V3),
         Port("fk_error", "parameter", "bias filters: white FK attitude error (1 sigma), R = fk_error^2", unit="rad",
              start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
-        Port("fk_colour", "parameter", "bias filters: coloured FK error (1 sigma) of the shaping state", unit="rad",
-             start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
-        Port("fk_corr_time", "parameter", "bias filters: correlation time of the FK shaping state (0: no shaping "
-             "state)", unit="s", start=0.0, min=0.0),
+        Port("fk_colour", "parameter", "bias filters: SD of the FK's coloured (band-pass) error in motion, the "
+             "resonant shaping state's", unit="rad", start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
+        Port("fk_colour_frequency", "parameter", "bias filters: centre frequency of the FK shaping state (0: no "
+             "shaping state)", unit="Hz", start=0.0, min=0.0, max=1000.0),
+        Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state",
+             start=0.15, min=0.01, max=10.0),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
         Port("fk_lead", "parameter", "bias filters: time by which the FK attitude leads the true one "
@@ -165,7 +167,7 @@ class FuzzyEKF(Core):
         p = self.p
         q_bias = (p["rrw"] ** 2 + 2.0 * p["bias_instability"] ** 2 / p["bias_corr_time"]) * dt
         return BiasKF(p["x0"], p["P0"], p["bias_sigma0"] ** 2, p["arw"] ** 2 * dt, q_bias, p["fk_error"] ** 2,
-                      p["fk_colour"] ** 2, p["fk_corr_time"], p["scale_error"],
+                      p["fk_colour"] ** 2, p["fk_colour_frequency"], p["fk_colour_damping"], p["scale_error"],
                       p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
                       p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
                       p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"])
