@@ -3,7 +3,8 @@
 Per scenario of gyroalign.study and seed pair: one run of the best chain (the monolithic chain, as the
 study's tuning uses it), the estimator's core re-stepped with experiments.BEST_KF and with each variant
 (BEST_KF with some parameters changed). Prints per scenario the RMS norm (°, mean over the pairs) and
-the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost Σ RMS/RMS_FK per axis over all.
+the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost, Σ over the cases and axes of
+RMS/‖RMS of BEST_KF‖ (``study.tune`` weighs each case so, from its start).
 A variant that wins here is a candidate for the next ``python -m gyroalign.study --tune``, not a tuning.
 
     python benchmarks/kf_variants.py [--pairs 11,10 21,20 31,30] [--workers 2]
@@ -19,14 +20,15 @@ from gyroalign import experiments, study
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "last round's, tuned on the raw encoders' FK (study.DELAY_KF: fk_delay 2.5/3.5/2.5 ms)": study.DELAY_KF,
-    "the lead through the gyro rate (study.GYRO_LEAD_KF: fk_lead 2.5/3.5/2.5 ms, fk_lead_threshold 0.03°/s)":
-        study.GYRO_LEAD_KF,
-    "fk_delay 2.5 ms": {"fk_delay": [0.0025] * 3},
-    "fk_error_rate 0 (R does not grow with the rate)": {"fk_error_rate": [0.0] * 3},
-    "scale_error 0.012": {"scale_error": [0.012] * 3},
-    "scale_error 0.02": {"scale_error": [0.02] * 3},
-    "fk_error 0.07° on every axis (the profile's oracle)": {"fk_error": [0.07 * DEG] * 3},
+    "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF)":
+        study.COMPLIANCE_KF,
+    "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": 0.0},
+    "shaping state at 4.5 Hz": {"fk_colour_frequency": 4.5},
+    "shaping state twice as wide (fk_colour_damping × 2)":
+        {"fk_colour_damping": 2 * experiments.BEST_KF["fk_colour_damping"]},
+    "fk_colour × 2": {"fk_colour": [2 * v for v in experiments.BEST_KF["fk_colour"]]},
+    "fk_error × 2": {"fk_error": [2 * v for v in experiments.BEST_KF["fk_error"]]},
+    "scale_error 0.01": {"scale_error": [0.01] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
     "bias_sigma0 50 °/h (the default)": {"bias_sigma0": [50 * DEG / 3600] * 3},
 }
@@ -47,10 +49,10 @@ def main(argv=None) -> int:
     for k in VARIANTS:
         cells, cost = [], 0.0
         for scenario in study.SCENARIOS:
-            rows = [(fk, rms[k]) for s, fk, rms in res if s == scenario]
-            cells.append(f"{np.mean([np.linalg.norm(r) for _, r in rows]):.4f} "
-                         f"({max(float(np.max(r / fk)) for fk, r in rows):.4f})")
-            cost += sum(float(np.sum(r / fk)) for fk, r in rows)
+            rows = [(fk, rms[k], rms["BEST_KF"]) for s, fk, rms in res if s == scenario]
+            cells.append(f"{np.mean([np.linalg.norm(r) for _, r, _ in rows]):.4f} "
+                         f"({max(float(np.max(r / fk)) for fk, r, _ in rows):.4f})")
+            cost += sum(float(np.sum(r) / np.linalg.norm(r0)) for _, r, r0 in rows)
         print(f"| {k} | " + " | ".join(cells) + f" | {cost:.3f} |")
     print(f"\n{wall:.0f} s wall")
     return 0

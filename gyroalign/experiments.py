@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from gyroalign_components.platform.core import BACKLASH, TRANSMISSION_FREQUENCY
+from gyroalign_components.platform.core import BACKLASH, MODE_FREQUENCY, TRANSMISSION_FREQUENCY
 
 from . import alignment, calibration
 
@@ -53,14 +53,19 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/m
 # (results/estimators.md); measured there: the
 # FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
-BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"]}
+# and no low pass: its lag (7 ms at 20 Hz) is a pure error of the rate where the plate rings, the band the
+# filter must take from the gyro
+BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"], "lowpass": False}
 # the FK of the best chain takes the transmissions' play (backlash compensation, Platform.fk_backlash) and their
-# quasi-static deflection (fk_compliance) out of the encoder values, with the platform's default play and
-# transmission frequencies (a machine's reversal test and frequency sweep give them; benchmarks/fk_compensation.py)
-BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY)}
+# quasi-static deflection (fk_compliance) out of the encoder values and puts the plate's structural modes'
+# quasi-static deflection on its attitude (fk_mode), with the platform's default play, transmission and mode
+# frequencies (a machine's reversal test and frequency sweep give them; benchmarks/fk_compensation.py)
+BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY),
+                 "fk_mode": list(MODE_FREQUENCY)}
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
-           "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG], "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,
-           "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}
+           "fk_error": [0.03 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,
+           "scale_error": [0.0] * 3, "fk_error_rate": [0.0] * 3,
+           "fk_colour": [0.07 * DEG] * 3, "fk_colour_frequency": 4.5, "fk_colour_damping": 0.15}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {

@@ -243,13 +243,14 @@ def chain_scores(scenario: str, seeds, stop_time: float = STOP, oracle_ekf: dict
     return out
 
 
-def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: float | None = None) -> dict:
+def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: float | None = None,
+                      weight=None) -> dict:
     """Per-axis coordinate search: for each parameter in turn, every grid value on all three axes;
-    cost(params) is (3,) or per case (n, 3); each axis keeps its value of least total cost, a parameter
-    whose start is a scalar the one value of least total cost over the axes; with ``bound``, only among
-    the values whose every case is ≤ bound on that axis (all axes for a scalar), where there are any,
-    and an axis that the axes' picks together put over the bound, while it was within, keeps its value;
-    ``passes`` rounds."""
+    cost(params) is (3,) or per case (n, 3); each axis keeps its value of least total cost (Σ over the
+    cases of cost·``weight``, weight 1 if None), a parameter whose start is a scalar the one value of least
+    total cost over the axes; with ``bound``, only among the values whose every case's cost is ≤ bound on
+    that axis (all axes for a scalar), where there are any, and an axis that the axes' picks together put
+    over the bound, while it was within, keeps its value; ``passes`` rounds."""
     best = {k: np.array(v, dtype=float) for k, v in start.items()}
     here = None  # cost(best) (case, axis), when known: the bound's check
     for _ in range(passes):
@@ -257,7 +258,7 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
             scalar = best[name].ndim == 0
             trial = np.array([np.atleast_2d(cost({**best, name: np.array(g) if scalar else np.full(3, g)}))
                               for g in grid])  # (grid, case, axis)
-            total = trial.sum(axis=1)
+            total = (trial if weight is None else trial * weight).sum(axis=1)
             ok = np.ones(total.shape, bool) if bound is None else (trial <= bound).all(axis=1)
             if scalar:
                 ok, total = ok.all(axis=1), total.sum(axis=1)
@@ -278,18 +279,20 @@ def coordinate_search(cost, start: dict, grids: dict, passes: int = 1, bound: fl
 ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
                 "bias_instability": [x * DEG / 3600 for x in (10, 50, 300, 2000)],
                 "arw": [x * DEG for x in (0.02, 0.05, 0.15)]}  # fixed Q and R: no rate-dependent term
-# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's lead (from its own samples,
-# fk_delay), its error in motion and the scale-factor uncertainty (none on a data sheet) are tuned, its error at
-# rest measured (fk_rest_error). The lead through the gyro rate (fk_lead) is compared as a whole model instead
-# (GYRO_LEAD_KF in the ablation and benchmarks/kf_variants.py): it passes the bound at rest only with its
-# threshold, and a search that moves one parameter at a time cannot move both
-KF_GRIDS = {"fk_delay": [0.0, 0.0015, 0.0025, 0.0035, 0.005],
-            "fk_error": [x * DEG for x in (0.04, 0.05, 0.07, 0.1, 0.15)], "scale_error": [0.0, 0.01, 0.03],
-            "fk_error_rate": [0.0, 0.002, 0.004, 0.006, 0.008, 0.012, 0.016]}
+# the frozen filters: arw, bias instability and RRW stay the gyro's; the FK's coloured error (the resonant
+# shaping state), its white error in motion and the scale-factor uncertainty (none on a data sheet) are tuned,
+# its error at rest measured (fk_rest_error). The FK's lead (fk_delay) is not searched any more: on the FK with
+# the play out every search since picked 0. The lead through the gyro rate (fk_lead) is compared as a whole model
+# instead (GYRO_LEAD_KF in the ablation): it passes the bound at rest only with its threshold, and a search that
+# moves one parameter at a time cannot move both
+KF_GRIDS = {"fk_colour_frequency": [3.5, 4.5, 6.0, 8.0], "fk_colour_damping": [0.1, 0.15, 0.25, 0.4],
+            "fk_colour": [x * DEG for x in (0.02, 0.035, 0.05, 0.07, 0.1, 0.15)],
+            "fk_error": [x * DEG for x in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05)],
+            "scale_error": [0.0, 0.005, 0.01, 0.02], "fk_error_rate": [0.0, 0.002, 0.004, 0.008, 0.016]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
-    "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.04, 0.07, 0.1, 0.15, 0.25)],
+    "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.25)],
                     "q_b": [(x * DEG / 3600) ** 2 * 2 * DT / 20 for x in (10, 50, 300)]},
 }
 SCALAR_PEER_GRIDS = {"mahony": {"k_P": [0.3, 1.0, 3.0], "k_I": [0.03, 0.3]},
@@ -330,38 +333,51 @@ GYRO_LEAD_KF = {**LAST_KF, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4
                 "fk_lead_threshold": 0.03 * DEG}
 DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_delay": [0.0025, 0.0035, 0.0025],
             "scale_error": [0.03, 0.01, 0.03]}  # last round's BEST_KF: the lead from the FK's own samples
+COMPLIANCE_KF = {**DELAY_KF, "fk_delay": [0.0] * 3, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
+                 "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}  # last round's, on COMPLIANCE_FK
 RAW_FK, PLAY_FK = {}, {"fk_backlash": experiments.BEST_PLATFORM["fk_backlash"]}  # Platform parameters
-# (label, gyro alignment?, Platform parameters, FuzzyEKF parameters)
+COMPLIANCE_FK = {**PLAY_FK, "fk_compliance": experiments.BEST_PLATFORM["fk_compliance"]}
+ONLINE = {"static_mode": "online"}  # Compensator parameters: static compensation online, the low pass on
+ALIGNED = {**experiments.BEST_COMPENSATOR, "lowpass": True}  # + the gyro alignment K̂⁻¹
+# (label, Compensator parameters, Platform parameters, FuzzyEKF parameters)
 ABLATION = (
-    ("PREVIOUS_KF: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", False,
+    ("PREVIOUS_KF: static compensation, bias_kf (fk_error 0.04/0.07/0.04°, scale_error 0.03/0/0)", ONLINE,
      RAW_FK, PREVIOUS_KF),
-    ("+ the gyro alignment K̂⁻¹ (same filter)", True, RAW_FK, PREVIOUS_KF),
-    ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", True, RAW_FK,
+    ("+ the gyro alignment K̂⁻¹ (same filter)", ALIGNED, RAW_FK, PREVIOUS_KF),
+    ("+ fk_error 0.07/0.1/0.07°, R constant (no lead)", ALIGNED, RAW_FK,
      {**LEAD_KF, "fk_lead": [0.0] * 3, "fk_error_rest": LEAD_KF["fk_error"]}),
-    ("+ fk_lead 2.5/3.5/2.5 ms, R constant", True, RAW_FK, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
-    ("+ fk_error_rest 0.002/0.005/0.002° (LEAD_KF)", True, RAW_FK, LEAD_KF),
-    ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05° (LAST_KF)", True, RAW_FK, LAST_KF),
-    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", True, RAW_FK,
+    ("+ fk_lead 2.5/3.5/2.5 ms, R constant", ALIGNED, RAW_FK, {**LEAD_KF, "fk_error_rest": LEAD_KF["fk_error"]}),
+    ("+ fk_error_rest 0.002/0.005/0.002° (LEAD_KF)", ALIGNED, RAW_FK, LEAD_KF),
+    ("+ fk_error_rate 6/8/12 ms, fk_error 0.05/0.07/0.05° (LAST_KF)", ALIGNED, RAW_FK, LAST_KF),
+    ("+ scale_error 0.03/0.01/0.01, fk_error_rate 8 ms on roll", ALIGNED, RAW_FK,
      {**LAST_KF, "scale_error": GYRO_LEAD_KF["scale_error"], "fk_error_rate": GYRO_LEAD_KF["fk_error_rate"]}),
-    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", True, RAW_FK,
+    ("+ fk_lead_threshold 0.03°/s, fk_error_rest the FK's at rest (fk_rest_error)", ALIGNED, RAW_FK,
      {k: v for k, v in GYRO_LEAD_KF.items() if k != "bias_sigma0"}),
-    ("+ bias_sigma0 129.6 °/h (bias_prior) (GYRO_LEAD_KF)", True, RAW_FK, GYRO_LEAD_KF),
+    ("+ bias_sigma0 129.6 °/h (bias_prior) (GYRO_LEAD_KF)", ALIGNED, RAW_FK, GYRO_LEAD_KF),
     ("+ the lead from the FK's own samples (fk_delay 2.5/3.5/2.5 ms) in place of through the gyro rate "
-     "(fk_lead), scale_error 0.03 on yaw (DELAY_KF)", True, RAW_FK, DELAY_KF),
-    ("+ the play out of the FK (platform fk_backlash = backlash), same filter", True, PLAY_FK, DELAY_KF),
-    ("+ the transmissions' quasi-static deflection out too (fk_compliance = transmission_frequency: "
-     "BEST_PLATFORM), same filter", True, experiments.BEST_PLATFORM, DELAY_KF),
-    ("+ retuned on it: BEST_KF", True, experiments.BEST_PLATFORM, experiments.BEST_KF),
-    ("BEST_KF without the alignment", False, experiments.BEST_PLATFORM, experiments.BEST_KF),
-    ("BEST_KF on the raw encoders' FK", True, RAW_FK, experiments.BEST_KF),
+     "(fk_lead), scale_error 0.03 on yaw (DELAY_KF)", ALIGNED, RAW_FK, DELAY_KF),
+    ("+ the play out of the FK (platform fk_backlash = backlash), same filter", ALIGNED, PLAY_FK, DELAY_KF),
+    ("+ the transmissions' quasi-static deflection out too (fk_compliance = transmission_frequency), same filter",
+     ALIGNED, COMPLIANCE_FK, DELAY_KF),
+    ("+ retuned on it (COMPLIANCE_KF, the last round's BEST_KF)", ALIGNED, COMPLIANCE_FK, COMPLIANCE_KF),
+    ("+ the plate's quasi-static deflection put on the FK (fk_mode = mode_frequency: BEST_PLATFORM), same filter",
+     ALIGNED, experiments.BEST_PLATFORM, COMPLIANCE_KF),
+    ("+ no low pass on the rates (BEST_COMPENSATOR), same filter", experiments.BEST_COMPENSATOR,
+     experiments.BEST_PLATFORM, COMPLIANCE_KF),
+    ("+ the resonant shaping state, retuned: BEST_KF", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
+     experiments.BEST_KF),
+    ("BEST_KF without the shaping state", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
+     {**experiments.BEST_KF, "fk_colour_frequency": 0.0}),
+    ("BEST_KF with the low pass on the rates", ALIGNED, experiments.BEST_PLATFORM, experiments.BEST_KF),
+    ("BEST_KF without the alignment", {**ONLINE, "lowpass": False}, experiments.BEST_PLATFORM, experiments.BEST_KF),
+    ("BEST_KF on the raw encoders' FK", experiments.BEST_COMPENSATOR, RAW_FK, experiments.BEST_KF),
 )
 
 
 def _ablation_task(args) -> np.ndarray:
-    scenario, seeds, aligned, platform, ekf = args
+    scenario, seeds, compensator, platform, ekf = args
     p = parameters(scenario, seeds, "bias_kf")
-    if not aligned:
-        p["compensator"] = {"static_mode": "online"}
+    p["compensator"] = dict(compensator)
     p["platform"] = {**platform, "seed": seeds[1]}
     return rerun_rms(chain.run_chain(p, STOP), ekf)
 
@@ -414,8 +430,10 @@ def bias_prior(keys, bases) -> list[float]:
 
 def tune(workers: int = 2) -> dict:
     """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
-    peers.TUNED): cost per axis Σ RMS/RMS_FK over the scenarios and tuning pairs; bias_kf's values only
-    among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
+    peers.TUNED): cost per axis Σ RMS/‖RMS_0‖ over the scenarios and tuning pairs, RMS_0 the bias filter's
+    with the search's start (experiments.BEST_KF as frozen before), so that every case weighs by its
+    relative change (not by 1/RMS_FK, which weighs the motions whose FK is worst least); bias_kf's values
+    only among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
     its fk_error_rest (fk_rest_error) and bias_sigma0 (bias_prior) measured, not searched."""
     import multiprocessing
 
@@ -434,24 +452,25 @@ def tune(workers: int = 2) -> dict:
         rest = {"filter": "bias_kf", "fk_error_rest": fk_rest_error([b for (s, _), b in zip(keys, _BASES)
                                                                       if s == "rest"]),
                 "bias_sigma0": bias_prior(keys, _BASES)}
-        out = {"bias_kf": {**rest, **coordinate_search(
-            kf_cost(rest), {k: experiments.BEST_KF[k] for k in KF_GRIDS}, KF_GRIDS, passes=2,
-            bound=1.0 + EQUAL)}}  # the target: never worse than FK (on the tuning cases)
+        start = {k: experiments.BEST_KF[k] for k in KF_GRIDS}
+        weight = fk / np.linalg.norm(kf_cost(rest)(start) * fk, axis=1)[:, None]  # cost·weight = RMS/‖RMS_0‖
+        out = {"bias_kf": {**rest, **coordinate_search(kf_cost(rest), start, KF_GRIDS, passes=2, bound=1.0 + EQUAL,
+                                                       weight=weight)}}  # the target: never worse than FK
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
         print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {[f'{v:.6f}' for v in worst]}",
               flush=True)
         fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
-            kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS)}
+            kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS, weight=weight)}
         print(f"adaptive_bias_kf: {out['adaptive_bias_kf']!r}", flush=True)
         for name, grids in PEER_GRIDS.items():
             start = {k: peers.TUNED[name][k] for k in grids}
-            out[name] = coordinate_search(peer_cost(name, {}), start, grids, passes=2)
+            out[name] = coordinate_search(peer_cost(name, {}), start, grids, passes=2, weight=weight)
             print(f"{name}: {out[name]!r}", flush=True)
         for name, grids in SCALAR_PEER_GRIDS.items():  # one gain for all axes: least total cost
             combos = [dict(zip(grids, c)) for c in np.array(np.meshgrid(*grids.values())).reshape(len(grids), -1)
                       .T.tolist()]
-            costs = [float(np.sum(peer_cost(name, c)({}))) for c in combos]
+            costs = [float(np.sum(peer_cost(name, c)({}) * weight)) for c in combos]
             out[name] = combos[int(np.argmin(costs))]
             print(f"{name}: {out[name]!r}", flush=True)
     return out
@@ -659,8 +678,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
          f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
          "through the five FMUs of the SSP system (Gauss-Seidel): the best chain (static compensation online "
-         "and the gyro alignment K̂⁻¹ of `gyroalign align`, the FK with the transmissions' play and quasi-static "
-         "deflection taken out: experiments.BEST_PLATFORM) with the estimator FMU as `bias_kf`, and the thesis's "
+         "and the gyro alignment K̂⁻¹ of `gyroalign align`, no low pass on the rates: experiments.BEST_COMPENSATOR; "
+         "the FK with the transmissions' play and quasi-static deflection taken out and the plate's quasi-static "
+         "deflection put on: experiments.BEST_PLATFORM) with the estimator FMU as `bias_kf`, and the thesis's "
          "chain (dynamic compensation 1+2 over one motion period on the motion's axis, the FK of the raw "
          "encoders) with its fuzzy EKF. "
          "The other settings of the estimator (adaptive_bias_kf, the oracle, "
@@ -671,9 +691,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          "the 95 % t interval; norm = ‖mean RMS‖.", "",
          f"Frozen tunings (experiments.BEST_KF, ADAPTIVE_KF, peers.TUNED) from `python -m gyroalign.study --tune` "
          f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (coordinate search, two "
-         "passes, cost per axis: Σ over the scenarios and pairs of RMS/RMS_FK; bias_kf's values only among those "
-         "never worse than FK on a tuning case). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, "
-         "arw; no FK lead, no rest/motion or rate-dependent R) is "
+         "passes, cost per axis: Σ over the scenarios and pairs of RMS/‖RMS_0‖, RMS_0 bias_kf's with the search's "
+         "start, so that every case weighs by its relative change; bias_kf's values only among those never worse "
+         "than FK on a tuning case). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw; no "
+         "shaping state, no FK lead, no rest/motion or rate-dependent R) is "
          f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",

@@ -31,8 +31,10 @@ R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): th
 is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
 transmissions' and the plate's ringing the encoders do not see), growing on axis i by σ_ω,i per unit of
 the rate about that axis (what the lead model leaves of the transmissions' deflection, larger the faster
-the axis moves); m² = |ω|² and m_i² = ω_i² low-passed over τ_m less their ARW parts ΣN²/T and N_i²/T
-(the motion the gyro sees, noise removed), m_0 the threshold.
+the axis moves); m² = |ω|² low-passed over τ_m (μ = T/τ_m) less its ARW part ΣN²/T and 4σ_m, σ_m² =
+μ/(2 − μ)·Σ 2(N_i²/T)² the variance of that low pass on white noise (so the gyro's noise alone reads
+as rest), m_i² = ω_i² low-passed less N_i²/T (the motion the gyro sees, noise removed), m_0 the
+threshold.
 Adaptive (covariance matching, Mehra 1972 / Mohamed and Schwarz 1999), per axis i, λ = T/τ_a:
     C_i ← C_i + λ(y_i² − C_i),   R_ii = max(C_i − (H P⁻ Hᵀ)_ii, R_ii of the line above)
 so R grows while the innovations are larger than the filter expects, never below the prior. A bias B
@@ -98,6 +100,7 @@ class BiasKF:
         self.ms_i = np.zeros(3)  # low-passed ω_i² (their sum: the low-passed |ω|²)
         self.noise_ms_i = np.asarray(q_att, dtype=float) / dt**2  # their parts from the ARW: N_i²/T
         self.noise_ms = float(np.sum(self.noise_ms_i))  # Σ N²/T
+        self.noise_sd = math.sqrt(self.mu / (2.0 - self.mu) * 2.0 * float(np.sum(self.noise_ms_i**2)))  # σ_m
         self.R = np.diag(self.R0)
         self.lam = None if adapt_time is None else dt / np.asarray(adapt_time, dtype=float)
         self.C = self.R0.copy()
@@ -123,15 +126,14 @@ class BiasKF:
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
         if self.n_c:
             x[6:] = (x[6:].reshape(3, 2) @ self.Phi_c.T).ravel()
-            w_m = self.motion_weight()
+            m2 = self.motion()
             for i, Qc in enumerate(self.Q_c):
-                self.P[6 + 2 * i:8 + 2 * i, 6 + 2 * i:8 + 2 * i] += w_m * Qc
+                self.P[6 + 2 * i:8 + 2 * i, 6 + 2 * i:8 + 2 * i] += m2 / (m2 + self.m0_2) * Qc
         return singular
 
-    def motion_weight(self) -> float:
-        """w_m = m²/(m² + m_0²), m² the low-passed |ω|² less its ARW part (0 at rest, 1 in motion)."""
-        m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
-        return m2 / (m2 + self.m0_2)
+    def motion(self) -> float:
+        """m² = max(Σ ms_i − ΣN²/T − 4σ_m, 0): the motion the gyro sees, its noise removed."""
+        return max(float(np.sum(self.ms_i)) - self.noise_ms - 4.0 * self.noise_sd, 0.0)
 
     def lead(self, m2: float) -> np.ndarray:
         """g·τ_l/T per axis at the motion m² (g = m²/(m² + m_l²), 1 when m_l = 0)."""
@@ -156,7 +158,7 @@ class BiasKF:
         y = wrap(z_d − h(x⁻))."""
         x, P = self.x, self.P
         z = self.delayed(z, wrap)
-        m2 = max(float(np.sum(self.ms_i)) - self.noise_ms, 0.0)
+        m2 = self.motion()
         lead = self.lead(m2)
         H = self.H0 + lead[:, None] * self.da_dot_T
         y = np.array([wrap(v) for v in z - self.H0 @ x - lead * self.a_dot_T])

@@ -1,0 +1,54 @@
+"""Where in frequency the attitude errors are: the FK's, bias_kf's and the filterpy peer's, per band.
+
+Per scenario of gyroalign.study and seed pair, one run of the best chain (as the study's tuning runs it);
+the error against the truth from the rise of ``running`` + 5 s (its mean taken out), its periodogram
+summed over bands: the RMS per band, norm over the three axes (°), mean over the pairs. The bands add in
+quadrature to the SD. This is what the resonant shaping state of bias_kf models: after the FK's
+compensations its error lives in the transmissions' and the plate's ringing (3–12 Hz), which the gyro
+sees and a white R cannot single out.
+
+    python benchmarks/error_bands.py [--pairs 11,10 21,20 31,30] [--workers 2]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from gyroalign import scoring, study
+
+BANDS = (0.0, 0.2, 0.5, 1.0, 2.0, 3.0, 6.0, 12.0, 50.0)  # Hz
+ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "filterpy KF")
+
+
+def band_rms(r, est: np.ndarray) -> np.ndarray:
+    """(band, axis) RMS (°) of est − truth of record r over BANDS (periodogram of the mean-free error)."""
+    t = r["time"]
+    keep = t >= t[scoring.start_index(r)] + study.SKIP
+    e = (est[keep] - study.vec(r, scoring.TRUTH)[keep]) / study.DEG
+    e = e - e.mean(axis=0)
+    f = np.fft.rfftfreq(len(e), study.DT)
+    p = 2.0 * np.abs(np.fft.rfft(e, axis=0)) ** 2 / len(e) ** 2
+    return np.array([np.sqrt(p[(f > lo) & (f <= hi)].sum(axis=0)) for lo, hi in zip(BANDS[:-1], BANDS[1:])])
+
+
+def task(args) -> tuple:
+    scenario, pair = args
+    r = study.chain_base(scenario, pair)
+    ests = (study.vec(r, "platform.att_fk"), study.vec(r, "fuzzy_ekf.att_est"), study.peer_estimate(r, "filterpy_kf"))
+    return scenario, [np.linalg.norm(band_rms(r, e), axis=1) for e in ests]
+
+
+def main(argv=None) -> int:
+    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
+    heads = [f"{lo:g}–{hi:g} Hz" for lo, hi in zip(BANDS[:-1], BANDS[1:])]
+    print(f"seed pairs {pairs}; RMS per band (°), norm over the axes, mean over the pairs")
+    for j, est in enumerate(ESTIMATORS):
+        print(f"\n{est}\n\n| scenario | " + " | ".join(heads) + " |\n|---|" + "---:|" * len(heads))
+        for scenario in study.SCENARIOS:
+            m = np.mean([b[j] for s, b in res if s == scenario], axis=0)
+            print(f"| {scenario} | " + " | ".join(f"{v:.4f}" for v in m) + " |")
+    print(f"\n{wall:.0f} s wall")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
