@@ -53,8 +53,8 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/m
 # (results/estimators.md); measured there: the
 # FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
-# and no low pass: its lag (7 ms at 20 Hz) is a pure error of the rate where the plate rings, the band the
-# filter must take from the gyro
+# and no low pass: its lag (2ζ/ω_n = 11 ms at 20 Hz) is a pure error of the rate where the plate rings, the
+# band the filter must take from the gyro
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"], "lowpass": False}
 # the FK of the best chain takes the transmissions' play (backlash compensation, Platform.fk_backlash) and their
 # quasi-static deflection (fk_compliance) out of the encoder values and puts the plate's structural modes'

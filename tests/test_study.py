@@ -66,6 +66,20 @@ def test_coordinate_search_finds_each_axis_minimum_and_one_scalar_of_least_total
     assert found == {"a": [0.1, 0.3, 0.2], "s": 2.0}
 
 
+def test_coordinate_search_weighs_the_cases_and_bounds_the_unweighted_cost():
+    """Two cases with minima at 0 and 0.3: equal weights pick the middle; a weight of 10 on case 2 moves
+    every axis to its minimum; the bound still applies to the cost itself, not to the weighted one."""
+    def cost(v):
+        g = np.asarray(v["a"])
+        return np.array([(g - 0.0) ** 2, (g - 0.3) ** 2])
+
+    grid = {"a": [0.0, 0.1, 0.15, 0.2, 0.3]}
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid)["a"] == [0.15] * 3
+    w = np.array([[1.0], [10.0]])
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, weight=w)["a"] == [0.3] * 3
+    assert study.coordinate_search(cost, {"a": [0.0] * 3}, grid, weight=w, bound=0.05)["a"] == [0.2] * 3
+
+
 def test_coordinate_search_with_a_bound_keeps_to_the_values_whose_every_case_is_within_it():
     """Two cases per axis: the least total cost breaks the bound in case 2 on axes 1 and 3; axis 2
     has no value within it and takes its least total cost."""
