@@ -48,11 +48,11 @@ DEG = 3.141592653589793 / 180.0
 PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
-# RRW; the FK's lead (fk_delay: none on BEST_PLATFORM's FK), its error in motion and the scale-factor
+# RRW; the FK's coloured error (the resonant shaping state), its white error in motion and the scale-factor
 # uncertainty per axis frozen from `python -m gyroalign.study --tune` on its tuning seed pairs
 # (results/estimators.md); measured there: the
 # FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
-# and the bias the static compensation leaves at the rise (study.bias_prior: 129.6 °/h RMS, bias_sigma0)
+# and the bias the static compensation leaves at the rise (study.bias_prior: 128.9 °/h RMS, bias_sigma0)
 # and no low pass: its lag (2ζ/ω_n = 11 ms at 20 Hz) is a pure error of the rate where the plate rings, the
 # band the filter must take from the gyro
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"], "lowpass": False}
@@ -63,10 +63,10 @@ BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL
 BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY),
                  "fk_mode": list(MODE_FREQUENCY)}
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
-           "fk_error": [0.03 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.281e-4] * 3,
-           "scale_error": [0.0] * 3, "fk_error_rate": [0.0] * 3,
-           "fk_colour": [0.07 * DEG] * 3, "fk_colour_frequency": 4.5, "fk_colour_damping": 0.15}
-ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.05 * DEG] * 3, "adapt_time": [2.0] * 3}
+           "fk_error": [0.01 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3,
+           "scale_error": [0.01, 0.0, 0.0], "fk_error_rate": [0.0] * 3,
+           "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_frequency": 6.0, "fk_colour_damping": 0.15}
+ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.02 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {
     e.name: e

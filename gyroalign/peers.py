@@ -79,8 +79,8 @@ def filterpy_kf(u, z, T, k0, q_a=(7.6e-9,) * 3, q_b=(1e-10,) * 3, r=(3e-6,) * 3)
 
 # frozen tunings from `python -m gyroalign.study --tune` (its tuning seed pairs only)
 DEG = math.pi / 180.0
-TUNED = {"complementary": {"tau": [0.05, 0.1, 0.1]}, "mahony": {"k_P": 3.0, "k_I": 0.3}, "madgwick": {"gain": 0.01},
-         "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.04, 0.07, 0.04)],
+TUNED = {"complementary": {"tau": [0.2, 0.2, 0.2]}, "mahony": {"k_P": 3.0, "k_I": 0.3}, "madgwick": {"gain": 0.01},
+         "filterpy_kf": {"r": [(x * DEG) ** 2 for x in (0.1, 0.1, 0.1)],
                          "q_b": [(x * DEG / 3600) ** 2 * 2 * 0.01 / 20 for x in (300, 50, 300)]}}
 
 PEERS = {"complementary": complementary, "mahony": mahony, "madgwick": madgwick, "filterpy_kf": filterpy_kf}
