@@ -8,8 +8,9 @@ results/estimators.png.
 
 Procedure:
 - Tuning (``--tune``, chain, TUNE_SEEDS only): each frozen estimator's noise parameters per axis by
-  coordinate search on a log grid, cost per axis Σ_scenarios RMS/RMS_FK (bias_kf's R at rest and its
-  bias prior are measured instead: fk_rest_error, bias_prior); the printed values are frozen in experiments.BEST_KF,
+  coordinate search on a log grid, cost per axis Σ over the cases of RMS/‖RMS_0‖, RMS_0 bias_kf's with the
+  values frozen before (so a repeated ``--tune`` also moves its own weights), bias_kf's R at rest and its
+  bias prior measured instead (fk_rest_error, bias_prior); the printed values are frozen in experiments.BEST_KF,
   ADAPTIVE_KF and peers.TUNED. The evaluation seeds never enter.
 - Oracle: the fixed-Q/R bias filter (bias_kf, no shaping state) searched the same way per scenario
   against the truth, on the first ORACLE_SEEDS evaluation pairs through the chain (a bound, so it
@@ -82,7 +83,7 @@ LABELS = {
     "oracle": "oracle: bias KF tuned per scenario on truth",
     "fuzzy_ekf": "fuzzy EKF, the thesis's (dyn. comp. 1+2)", "ekf_fixed": "EKF fixed Q/R (dyn. comp. 1+2)",
     "ekf_ratio": "fuzzy EKF ratio weighting (dyn. comp. 1+2)",
-    "fk": "forward kinematics only (play and deflection out, the best chain's)",
+    "fk": "forward kinematics only (the play and the deflections out: the best chain's)",
     "fk_encoders": "forward kinematics of the raw encoders (the thesis's chain)",
     "gyro_static": "gyro only, static compensation + alignment", "gyro_dyn": "gyro only, + dynamic compensation 1+2",
     "complementary": "peer: complementary filter", "mahony": "peer: ahrs Mahony (vectors from FK)",
@@ -374,23 +375,33 @@ ABLATION = (
 )
 
 
-def _ablation_task(args) -> np.ndarray:
-    scenario, seeds, compensator, platform, ekf = args
+def _ablation_task(args) -> list[np.ndarray]:
+    """Per-axis RMS of every ABLATION step with this Platform setting on one scenario and seed pair: one chain
+    run, the compensator and the estimator re-stepped for each step (chain.rerun: run_chain's bits)."""
+    scenario, seeds, platform = args
     p = parameters(scenario, seeds, "bias_kf")
-    p["compensator"] = dict(compensator)
     p["platform"] = {**platform, "seed": seeds[1]}
-    return rerun_rms(chain.run_chain(p, STOP), ekf)
+    base = chain.run_chain(p, STOP)
+    out = []
+    for _, compensator, plat, ekf in ABLATION:
+        if plat == platform:
+            r = chain.rerun(base, {"compensator": compensator, "fuzzy_ekf": ekf}, ("compensator", "fuzzy_ekf"))
+            out.append(score_of(r, vec(r, "fuzzy_ekf.att_est"))[0])
+    return out
 
 
 def ablation(workers: int = 2) -> str:
     """A markdown table: RMS norm (°) per scenario of each ABLATION step on the tuning pair(s)."""
-    rows = ["| step | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+    keys = [json.dumps(pl, sort_keys=True) for _, _, pl, _ in ABLATION]
+    platforms = {k: pl for k, (_, _, pl, _) in zip(keys, ABLATION)}  # one chain run per Platform setting
+    jobs = [(s, sd, k) for k in platforms for s in SCENARIOS for sd in TUNE_SEEDS]
     with ProcessPoolExecutor(workers) as pool:
-        for label, *step in ABLATION:
-            rms = list(pool.map(_ablation_task, [(s, sd, *step) for s in SCENARIOS for sd in TUNE_SEEDS]))
-            norms = [np.mean([np.linalg.norm(r) for r in rms[i * len(TUNE_SEEDS):(i + 1) * len(TUNE_SEEDS)]])
-                     for i in range(len(SCENARIOS))]
-            rows.append(f"| {label} | " + " | ".join(f"{v:.4f}" for v in norms) + " |")
+        done = dict(zip(jobs, pool.map(_ablation_task, [(s, sd, platforms[k]) for s, sd, k in jobs])))
+    rows = ["| step | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
+    for n, (label, key) in enumerate(zip((st[0] for st in ABLATION), keys)):
+        i = keys[:n].count(key)  # this step's place among those of its Platform setting
+        norms = [np.mean([np.linalg.norm(done[(s, sd, key)][i]) for sd in TUNE_SEEDS]) for s in SCENARIOS]
+        rows.append(f"| {label} | " + " | ".join(f"{v:.4f}" for v in norms) + " |")
     return "\n".join(rows)
 
 
@@ -693,8 +704,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          f"on the tuning pair(s) {TUNE_SEEDS} only, one per estimator for every scenario (coordinate search, two "
          "passes, cost per axis: Σ over the scenarios and pairs of RMS/‖RMS_0‖, RMS_0 bias_kf's with the search's "
          "start, so that every case weighs by its relative change; bias_kf's values only among those never worse "
-         "than FK on a tuning case). The oracle (bias_kf, fixed Q and R: fk_error, bias_instability, arw; no "
-         "shaping state, no FK lead, no rest/motion or rate-dependent R) is "
+         "than FK on a tuning case). The oracle (bias_kf with fixed Q and R, fk_error, bias_instability and arw "
+         "searched, the rest at the estimator's defaults: fk_error_rest 0.1° at rest, no shaping state, no FK "
+         "lead, no rate-dependent R) is "
          f"searched per scenario against the truth on the first {ORACLE_SEEDS} evaluation pair(s) through the chain, "
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
@@ -715,27 +727,23 @@ def report(raw: dict, best: str = "bias_kf") -> str:
         f"{stats[(s, best)]['sd_norm'] / min(stats[(s, p)]['sd_norm'] for p in PEERS):.2f}" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
-    L += ["", "Why the unmet ones are not met (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
-          "- the oracle: it is the fixed-Q/R bias filter tuned per scenario against that scenario's truth; one frozen"
-          " tuning for nine motions cannot be at every per-scenario optimum. On the best chain's FK (the "
-          "transmissions' play and quasi-static deflection taken out, experiments.BEST_PLATFORM) the FK's lead is "
-          "gone (fk_delay 0) and the rate term is small (fk_error_rate 2 ms on pitch), so bias_kf is a KF with R "
-          "from rest to motion: level with the oracle where one gain suits (0.99–1.04×), below it at rest (its R "
-          "there is the FK's own), above it where the motion wants another gain: the cueing profile, whose bumps "
-          "and rumble make the FK's error large on every axis (its oracle picks fk_error 0.07° on all three, "
-          "as the 2.2 s sine's does; the other sines' oracles pick 0.04° on roll, BEST_KF has 0.05 / 0.07 / "
-          "0.05°), and the 2.2 s sine. The tuning's cost, Σ RMS/RMS_FK, also weighs "
-          "the profile least (its FK error is the largest): on the tuning pairs the retune on this FK traded the "
-          "profile (0.0455 → 0.0518°) for the sines (`--ablation`).",
+    over = [s for s in sc if stats[(s, best)]["norm"] > stats[(s, "oracle")]["norm"]]
+    peer_over = [s for s in sc if stats[(s, best)]["norm"] > 0.9 * peer_best[s]]
+    L += ["", "How the targets come out (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
+          "- the oracle is the plain fixed-Q/R bias filter (no shaping state; fk_error, bias_instability and arw "
+          "searched, the rest at the defaults) "
+          "tuned per scenario against that scenario's truth: the bar of a plain KF. bias_kf is another model: "
+          "R from rest to motion and the resonant shaping state for the FK's error in the band of the "
+          "transmissions' and the plate's ringing (3–12 Hz), which the encoders do not see and the gyro does "
+          "(benchmarks/error_bands.py); a white R must weight the FK by one gain at every frequency. "
+          + (f"Above the oracle: {', '.join(over)}." if over else "It is below the oracle on every scenario."),
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
-          "which no filter with H = I can remove): FK alone is 0.91× Madgwick there and bias_kf equals FK. That "
-          "offset is in every estimator's error on every motion (the SD table above takes it out: 0.89–1.04× "
-          "the best peer on the eight motions). What the FK's error has left after the joint-space compensation "
-          "is the ringing of the "
-          "transmissions and the plate (3–12 Hz) that the encoders do not see; a linear KF with a low gain lets "
-          "the gyro carry that band, and the filterpy KF, tuned on the same FK and pairs, is such a filter, so "
-          "bias_kf's margin over it is small; first- and second-order (resonant) shaping states for that ringing "
-          "were measured and do not give it (gyroalign_components/fuzzy_ekf/README.md).",
+          "which no filter with H = I can remove) and bias_kf equals FK; that offset is in every estimator's "
+          "error on every motion (the SD table above takes it out). The peers get the same signals as bias_kf "
+          "(the rates without the low pass, the compensated FK) and are tuned like it on the same pairs; "
+          "their plain models (one gain, or one time constant, per axis) cannot single out the ringing's band. "
+          + (f"Above 0.9 × the best peer: {', '.join(peer_over)}." if peer_over else
+             "bias_kf is within 0.9 × the best peer on every scenario."),
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
           "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error): the estimate is "
           "FK to rounding, RMS / RMS_FK within 1e-9 of 1.",

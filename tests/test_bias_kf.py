@@ -237,6 +237,7 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
                                  {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": -1.0},
+                                 {"fk_colour_frequency": 0.2}, {"fk_colour_frequency": 50.0},
                                  {"fk_colour_damping": 0.0}, {"fk_colour": [-1e-3] * 3}, {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
                                  {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},

@@ -116,12 +116,15 @@ def test_unreachable_joints_are_flagged():
     assert not kin.forward_kinematics(GEOM, q_far, HOME, 1e-10, 20, 1e-7)[2]
 
 
-def test_unconverged_fk_holds_last_good_pose():
-    plat = Platform(fk_max_iter=1)
+@pytest.mark.parametrize("kw", [{}, {"fk_mode": list(MODE_FREQUENCY)}])
+def test_unconverged_fk_holds_last_good_pose(kw):
+    plat = Platform(fk_max_iter=1, **kw)
     good = plat.y[9:15].copy()
     y = plat.step(0.0, T, np.array([0.0, 0.0, 0.52, 0.0, math.radians(5), 0.0]))
     assert y[22] == 0.0 and y[21] == 1.0
     assert np.array_equal(y[9:15], good)
+    if kw:  # and fk_mode's rate and acceleration wait for the next good pose
+        assert plat.fm_gap == T and plat.fm_a == [0.0] * 3
 
 
 def test_expm_and_servo_discretisation():

@@ -86,7 +86,8 @@ class FuzzyEKF(Core):
         Port("fk_colour", "parameter", "bias filters: SD of the FK's coloured (band-pass) error in motion, the "
              "resonant shaping state's", unit="rad", start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
         Port("fk_colour_frequency", "parameter", "bias filters: centre frequency of the FK shaping state (0: no "
-             "shaping state)", unit="Hz", start=0.0, min=0.0, max=1000.0),
+             "shaping state, else 0.5-45 Hz: below the 50 Hz Nyquist frequency of the 10 ms step)", unit="Hz",
+             start=0.0, min=0.0, max=45.0),
         Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state",
              start=0.15, min=0.01, max=10.0),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
@@ -109,8 +110,8 @@ class FuzzyEKF(Core):
         Port("motion_threshold", "parameter", "bias filters: body rate m at which R is halfway between rest and "
              "motion; m^2 = |rate|^2 low-passed over motion_time less its ARW part", unit="rad/s", start=DEG,
              display_unit="deg/s", min=1e-6, max=10.0),
-        Port("motion_time", "parameter", "bias filters: time constant of the motion's low pass", unit="s",
-             start=1.0, min=1e-3, max=1e3),
+        Port("motion_time", "parameter", "bias filters: time constant of the motion's low pass (at least two "
+             "10 ms steps)", unit="s", start=1.0, min=0.02, max=1e3),
         Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s",
              start=(10.0,) * 3, min=1e-3, **A3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
@@ -135,6 +136,8 @@ class FuzzyEKF(Core):
         self.require("filter", p["filter"] in FILTERS, f"must be one of {', '.join(FILTERS)}")
         self.require("mode", p["mode"] in MODES, f"must be one of {', '.join(MODES)}")
         self.require("weighting", p["weighting"] in WEIGHTINGS, f"must be one of {', '.join(WEIGHTINGS)}")
+        self.require("fk_colour_frequency", p["fk_colour_frequency"] == 0.0 or p["fk_colour_frequency"] >= 0.5,
+                     "must be 0 (no shaping state) or >= 0.5 Hz")
         # ranges of single values: the ports' min/max (checked by Core)
         self._q = [float(v) for v in p["Q"]]
         self._r = [float(v) for v in p["R"]]

@@ -37,7 +37,7 @@ MAX_CONDITION = 1e6  # a home-pose joint Jacobian worse than this is a singular 
 BACKLASH = (0.3e-3,) * 6  # m: play of screw, nut, couplings and joints of a lab machine
 TRANSMISSION_FREQUENCY = (4.0, 4.6, 5.3, 3.0, 3.5, 4.1)  # Hz: all different, so the load sides are not in sync
 MODE_FREQUENCY = (9.0, 5.0, 12.0)  # Hz: the plate and payload's structural modes (along MODE_AXES)
-MIN_FREQUENCY = 0.5  # Hz: the lowest transmission frequency (and fk_compliance other than 0)
+MIN_FREQUENCY = 0.5  # Hz: the lowest transmission and mode frequency (and fk_compliance, fk_mode other than 0)
 FK_SOURCES = ("encoders", "command")
 MODE_AXES = (math.pi / 6, 0.0, math.pi / 6)  # rad: plate + payload principal axes turned 30° (roll), 30° (yaw)
 
@@ -189,6 +189,8 @@ class Platform(Core):
         self.fk_q, self.fk_v, self.fk_a = list(self.q_play), [0.0] * 6, [0.0] * 6  # fk_compliance's q, q̇, low-passed q̈
         self.fk_dt = 0.0  # the step that gave fk_v
         self.fm_R, self.fm_w, self.fm_a, self.fm_dt = None, [0.0] * 3, [0.0] * 3, 0.0  # fk_mode's R_fk, ω, low-passed α
+        self.fm_gap = 0.0  # time since the last good FK pose, beyond the step
+        self.att_fk = [float(v) for v in self.home[3:6]]
         self.truth = kin.ForwardKinematics(self.real, TRUTH_TOL, 50)
         self.fk = kin.ForwardKinematics(self.nominal, *self.fk_args)
         X, _, ok = self.truth.solve(self.q, self.home)
@@ -248,8 +250,13 @@ class Platform(Core):
         if self.fk_flex and dt > 0.0:
             q_fk = self._quasi_static(q_fk, dt)
         _, it, ok = self.fk.track(q_fk)
-        att = self.fk.X[3:6]  # the last good pose when this solve did not converge
-        self.att_fk = self._mode_deflected(att, dt) if self.fk_flex_mode else list(att)
+        if not self.fk_flex_mode:
+            self.att_fk = list(self.fk.X[3:6])  # the last good pose when this solve did not converge
+        elif ok:
+            self.att_fk = self._mode_deflected(self.fk.X[3:6], self.fm_gap + dt)
+            self.fm_gap = 0.0
+        else:  # the last good attitude held; the time to the next good pose is one step of its rate
+            self.fm_gap += dt
         return q_meas, it, ok
 
     def _quasi_static(self, q: list, dt: float) -> list[float]:
