@@ -20,8 +20,8 @@ from gyroalign import experiments, study
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF)":
-        study.COMPLIANCE_KF,
+    "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF, no shaping state)":
+        {**study.COMPLIANCE_KF, "fk_colour_frequency": 0.0},
     "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": 0.0},
     "shaping state at 4.5 Hz": {"fk_colour_frequency": 4.5},
     "shaping state twice as wide (fk_colour_damping × 2)":
