@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from gyroalign import scoring, study
+from gyroalign_components.common.rotation import wrap_angle
 
 BANDS = (0.0, 0.2, 0.5, 1.0, 2.0, 3.0, 6.0, 12.0, 50.0)  # Hz
 ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "filterpy KF")
@@ -23,10 +24,12 @@ def band_rms(r, est: np.ndarray) -> np.ndarray:
     """(band, axis) RMS (°) of est − truth of record r over BANDS (periodogram of the mean-free error)."""
     t = r["time"]
     keep = t >= t[scoring.start_index(r)] + study.SKIP
-    e = (est[keep] - study.vec(r, scoring.TRUTH)[keep]) / study.DEG
+    e = wrap_angle(est[keep] - study.vec(r, scoring.TRUTH)[keep]) / study.DEG
     e = e - e.mean(axis=0)
     f = np.fft.rfftfreq(len(e), study.DT)
-    p = 2.0 * np.abs(np.fft.rfft(e, axis=0)) ** 2 / len(e) ** 2
+    p = 2.0 * np.abs(np.fft.rfft(e, axis=0)) ** 2 / len(e) ** 2  # one-sided: Σ p = SD² (the Nyquist bin once)
+    if len(e) % 2 == 0:
+        p[-1] /= 2.0
     return np.array([np.sqrt(p[(f > lo) & (f <= hi)].sum(axis=0)) for lo, hi in zip(BANDS[:-1], BANDS[1:])])
 
 
