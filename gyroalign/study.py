@@ -375,16 +375,21 @@ ABLATION = (
 )
 
 
+def _ablation_keys() -> list[str]:
+    """Each ABLATION step's Platform setting as a key (JSON, sorted): steps with one key share a chain run."""
+    return [json.dumps(plat, sort_keys=True) for _, _, plat, _ in ABLATION]
+
+
 def _ablation_task(args) -> list[np.ndarray]:
-    """Per-axis RMS of every ABLATION step with this Platform setting on one scenario and seed pair: one chain
-    run, the compensator and the estimator re-stepped for each step (chain.rerun: run_chain's bits)."""
-    scenario, seeds, platform = args
+    """Per-axis RMS of every ABLATION step of one Platform setting (its key) on one scenario and seed pair:
+    one chain run, the compensator and the estimator re-stepped for each step (chain.rerun: run_chain's bits)."""
+    scenario, seeds, key = args
     p = parameters(scenario, seeds, "bias_kf")
-    p["platform"] = {**platform, "seed": seeds[1]}
+    p["platform"] = {**json.loads(key), "seed": seeds[1]}
     base = chain.run_chain(p, STOP)
     out = []
-    for _, compensator, plat, ekf in ABLATION:
-        if plat == platform:
+    for (_, compensator, _, ekf), k in zip(ABLATION, _ablation_keys()):
+        if k == key:
             r = chain.rerun(base, {"compensator": compensator, "fuzzy_ekf": ekf}, ("compensator", "fuzzy_ekf"))
             out.append(score_of(r, vec(r, "fuzzy_ekf.att_est"))[0])
     return out
@@ -392,13 +397,12 @@ def _ablation_task(args) -> list[np.ndarray]:
 
 def ablation(workers: int = 2) -> str:
     """A markdown table: RMS norm (°) per scenario of each ABLATION step on the tuning pair(s)."""
-    keys = [json.dumps(pl, sort_keys=True) for _, _, pl, _ in ABLATION]
-    platforms = {k: pl for k, (_, _, pl, _) in zip(keys, ABLATION)}  # one chain run per Platform setting
-    jobs = [(s, sd, k) for k in platforms for s in SCENARIOS for sd in TUNE_SEEDS]
+    keys = _ablation_keys()
+    jobs = [(s, sd, k) for k in dict.fromkeys(keys) for s in SCENARIOS for sd in TUNE_SEEDS]
     with ProcessPoolExecutor(workers) as pool:
-        done = dict(zip(jobs, pool.map(_ablation_task, [(s, sd, platforms[k]) for s, sd, k in jobs])))
+        done = dict(zip(jobs, pool.map(_ablation_task, jobs)))
     rows = ["| step | " + " | ".join(SCENARIOS) + " |", "|---|" + "---:|" * len(SCENARIOS)]
-    for n, (label, key) in enumerate(zip((st[0] for st in ABLATION), keys)):
+    for n, ((label, *_), key) in enumerate(zip(ABLATION, keys)):
         i = keys[:n].count(key)  # this step's place among those of its Platform setting
         norms = [np.mean([np.linalg.norm(done[(s, sd, key)][i]) for sd in TUNE_SEEDS]) for s in SCENARIOS]
         rows.append(f"| {label} | " + " | ".join(f"{v:.4f}" for v in norms) + " |")
