@@ -21,15 +21,15 @@ DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
     "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF, no shaping state)":
-        {**study.COMPLIANCE_KF, "fk_colour_frequency": 0.0},
-    "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": 0.0},
-    "shaping state at 4.5 Hz": {"fk_colour_frequency": 4.5},
+        {**study.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3},
+    "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": [0.0] * 3},
+    "shaping state at 4.5 Hz": {"fk_colour_frequency": [4.5] * 3},
     "shaping state twice as wide (fk_colour_damping × 2)":
-        {"fk_colour_damping": 2 * experiments.BEST_KF["fk_colour_damping"]},
+        {"fk_colour_damping": [2 * v for v in experiments.BEST_KF["fk_colour_damping"]]},
     "fk_colour × 2": {"fk_colour": [2 * v for v in experiments.BEST_KF["fk_colour"]]},
     "fk_error × 2": {"fk_error": [2 * v for v in experiments.BEST_KF["fk_error"]]},
     "fk_error × 0.5 (below the tuning's grid)": {"fk_error": [0.5 * v for v in experiments.BEST_KF["fk_error"]]},
-    "shaping state at 8 Hz": {"fk_colour_frequency": 8.0},
+    "shaping state at 8 Hz": {"fk_colour_frequency": [8.0] * 3},
     "scale_error 0.01": {"scale_error": [0.01] * 3},
     "bias_instability 10/10/50 °/h": {"bias_instability": [x * DEG / 3600 for x in (10, 10, 50)]},
     "bias_sigma0 50 °/h (the default)": {"bias_sigma0": [50 * DEG / 3600] * 3},

@@ -65,7 +65,8 @@ BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSI
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
            "fk_error": [0.01 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3,
            "scale_error": [0.01, 0.0, 0.0], "fk_error_rate": [0.0] * 3,
-           "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_frequency": 6.0, "fk_colour_damping": 0.15}
+           "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_frequency": [6.0] * 3,
+           "fk_colour_damping": [0.15] * 3}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.02 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {

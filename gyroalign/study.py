@@ -286,7 +286,7 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
 # the play out every search since picked 0. The lead through the gyro rate (fk_lead) is compared as a whole model
 # instead (GYRO_LEAD_KF in the ablation): it passes the bound at rest only with its threshold, and a search that
 # moves one parameter at a time cannot move both
-KF_GRIDS = {"fk_colour_frequency": [3.5, 4.5, 6.0, 8.0], "fk_colour_damping": [0.1, 0.15, 0.25, 0.4],
+KF_GRIDS = {"fk_colour_frequency": [3.0, 3.5, 4.5, 6.0, 8.0], "fk_colour_damping": [0.1, 0.15, 0.25, 0.4],
             "fk_colour": [x * DEG for x in (0.02, 0.035, 0.05, 0.07, 0.1, 0.15)],
             "fk_error": [x * DEG for x in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05)],
             "scale_error": [0.0, 0.005, 0.01, 0.02], "fk_error_rate": [0.0, 0.002, 0.004, 0.008, 0.016]}
@@ -368,7 +368,7 @@ ABLATION = (
     ("+ the resonant shaping state, retuned: BEST_KF", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
      experiments.BEST_KF),
     ("BEST_KF without the shaping state", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
-     {**experiments.BEST_KF, "fk_colour_frequency": 0.0}),
+     {**experiments.BEST_KF, "fk_colour_frequency": [0.0] * 3}),
     ("BEST_KF with the low pass on the rates", ALIGNED, experiments.BEST_PLATFORM, experiments.BEST_KF),
     ("BEST_KF without the alignment", {**ONLINE, "lowpass": False}, experiments.BEST_PLATFORM, experiments.BEST_KF),
     ("BEST_KF on the raw encoders' FK", experiments.BEST_COMPENSATOR, RAW_FK, experiments.BEST_KF),

@@ -39,7 +39,7 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
     assert np.max(np.abs(y[EST] - att[-1])) < 1e-8
 
 
-@pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_colour_frequency": 4.5,
+@pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_colour_frequency": [4.5] * 3,
                                  "scale_error": [0.02] * 3},
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
@@ -89,12 +89,37 @@ def test_shaping_state_takes_a_band_pass_fk_error_out():
     u = np.column_stack([w + rng.normal(0.0, 0.05 * DEG / math.sqrt(T), (n, 3)),
                          att + ring + rng.normal(0.0, 0.01 * DEG, (n, 3)), np.ones(n)])
     rms = {}
-    for label, kw in (("plain", {}), ("shaped", {"fk_colour": [0.1 * DEG] * 3, "fk_colour_frequency": 4.5})):
+    for label, kw in (("plain", {}), ("shaped", {"fk_colour": [0.1 * DEG] * 3, "fk_colour_frequency": [4.5] * 3})):
         f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, **kw)
         est = np.array([f.step(k * T, T, u[k])[EST] for k in range(n)])
         rms[label] = np.sqrt(np.mean((est - att)[1000:] ** 2, axis=0)) / DEG
     print(f"\nFK with a 4.5 Hz tone: RMS plain {np.round(rms['plain'], 4)} deg, shaped {np.round(rms['shaped'], 4)}")
     assert np.all(rms["shaped"] < rms["plain"] / 2)
+
+
+def test_shaping_state_rings_at_each_axis_own_frequency():
+    """FK = truth + a 0.1° tone at 4.5, 6 and 3 Hz on the three axes (yaw rings on the sliders' slower
+    transmissions): the shaping state at each axis's own frequency takes more out than one frequency for
+    all (4.5 Hz), on the axes whose tone it misses; an axis with frequency 0 has no state (n_c = 4) and is
+    within 10 % of the plain filter there."""
+    T, n = 0.01, 6000
+    rng = np.random.default_rng(5)
+    w, att = motion(n, T)
+    tones = np.array([4.5, 6.0, 3.0])
+    ring = 0.1 * DEG * np.sin(2 * math.pi * tones * np.arange(n)[:, None] * T)
+    u = np.column_stack([w + rng.normal(0.0, 0.05 * DEG / math.sqrt(T), (n, 3)),
+                         att + ring + rng.normal(0.0, 0.01 * DEG, (n, 3)), np.ones(n)])
+    rms = {}
+    for label, f_c in (("plain", [0.0] * 3), ("one", [4.5] * 3), ("own", tones.tolist()),
+                       ("no y", [4.5, 0.0, 3.0])):
+        f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, fk_colour=[0.1 * DEG] * 3, fk_colour_frequency=f_c)
+        est = np.array([f.step(k * T, T, u[k])[EST] for k in range(n)])
+        rms[label] = np.sqrt(np.mean((est - att)[1000:] ** 2, axis=0)) / DEG
+        assert f.kf.n_c == 2 * int(np.count_nonzero(f_c))
+    print({k: np.round(v, 4) for k, v in rms.items()})
+    assert np.all(rms["own"] < rms["plain"] / 2)
+    assert np.all(rms["own"][1:] < rms["one"][1:])
+    assert abs(rms["no y"][1] / rms["plain"][1] - 1) < 0.1
 
 
 def test_shaping_state_is_off_at_rest():
@@ -103,7 +128,7 @@ def test_shaping_state_is_off_at_rest():
     rng = np.random.default_rng(2)
     z = rng.normal(0.0, 0.01 * DEG, (500, 3))
     plain = FuzzyEKF(filter="bias_kf")
-    shaped = FuzzyEKF(filter="bias_kf", fk_colour=[0.1 * DEG] * 3, fk_colour_frequency=4.5)
+    shaped = FuzzyEKF(filter="bias_kf", fk_colour=[0.1 * DEG] * 3, fk_colour_frequency=[4.5] * 3)
     for k in range(500):
         u = np.r_[0.0, 0.0, 0.0, z[k], 1.0]
         np.testing.assert_allclose(shaped.step(k * 0.01, 0.01, u), plain.step(k * 0.01, 0.01, u), rtol=0, atol=1e-15)
@@ -236,9 +261,11 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 
 
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
-                                 {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": -1.0},
-                                 {"fk_colour_frequency": 0.2}, {"fk_colour_frequency": 50.0},
-                                 {"fk_colour_damping": 0.0}, {"fk_colour": [-1e-3] * 3}, {"scale_error": [2.0] * 3},
+                                 {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": [-1.0, 4.5, 4.5]},
+                                 {"fk_colour_frequency": [4.5, 0.2, 4.5]}, {"fk_colour_frequency": [4.5, 4.5, 50.0]},
+                                 {"fk_colour_frequency": 4.5},
+                                 {"fk_colour_damping": [0.15, 0.0, 0.15]}, {"fk_colour": [-1e-3] * 3},
+                                 {"scale_error": [2.0] * 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
                                  {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},
                                  {"fk_lead_threshold": -0.001}, {"fk_delay": [-0.001] * 3}, {"fk_delay": [0.2] * 3}])

@@ -3,9 +3,9 @@ optional resonant shaping state for the forward kinematics' coloured error (the 
 transmissions and the plate that the encoders do not see), with a model of the FK's motion-correlated
 error (its lead on the truth and its growth with the motion).
 
-State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, per axis
-the state [r, ṙ] of r̈ + 2ζ_c ω_c ṙ + ω_c² r = w (only when f_c = ω_c/2π > 0); input u = statically
-compensated rate; measurement z = FK attitude. One step, T = dt:
+State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, on each
+axis i whose f_c,i = ω_c,i/2π > 0 the state [r, ṙ] of r̈ + 2ζ_c,i ω_c,i ṙ + ω_c,i² r = w (each axis at its
+own frequency and width); input u = statically compensated rate; measurement z = FK attitude. One step, T = dt:
     ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u)
     F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, Φ_c]]
     Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c)      N ARW, B bias instability, K RRW (the
@@ -13,7 +13,7 @@ compensated rate; measurement z = FK attitude. One step, T = dt:
     P⁻ = F P Fᵀ + Q
     h  = a⁻ + g·τ_l∘ȧ + ṙ/ω_c,  ȧ = E(a)ω                           the FK leads the truth by τ_l (the
                                                                       encoders sit before the transmissions' play)
-    H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C = [0 1/ω_c] per axis
+    H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C = [0 1/ω_c,i] per axis
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise
     z_d,i = z_i(t − d_i)  (d = fk_delay; linear interpolation        the same lead taken out of the FK's
@@ -65,14 +65,17 @@ def resonator(frequency: float, damping: float, dt: float) -> tuple[np.ndarray, 
 class BiasKF:
     """x, P of the attitude + bias (+ shaping) filter; ``predict`` and ``update`` are one cycle."""
 
-    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency: float,
-                 colour_damping: float, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
+    def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency,
+                 colour_damping, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
                  motion_threshold: float, motion_time: float, rate_var, lead_threshold: float = 0.0,
                  fk_delay=(0.0, 0.0, 0.0)):
-        """Per-axis noises as arrays; colour_var σ_c² per axis, colour_frequency f_c (0: no shaping state),
-        colour_damping ζ_c; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis; fk_var_rest σ_r²,
-        motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l; fk_delay d per axis."""
-        self.n_c = 6 if colour_frequency > 0 else 0
+        """Per-axis noises as arrays; colour_var σ_c², colour_frequency f_c (0: no shaping state on that axis)
+        and colour_damping ζ_c per axis; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis;
+        fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l;
+        fk_delay d per axis."""
+        shaped = [(i, f, z, v) for i, (f, z, v) in enumerate(zip(colour_frequency, colour_damping, colour_var))
+                  if f > 0.0]  # (axis, f_c, ζ_c, σ_c²) of the axes with a shaping state
+        self.n_c = 2 * len(shaped)
         n = 6 + self.n_c
         self.x = np.zeros(n)
         self.x[:3] = x0
@@ -82,14 +85,14 @@ class BiasKF:
         self.H0[:, :3] = np.eye(3)
         self.H0a = self.H0.copy()  # [I 0 0]
         self.F = np.eye(n)
-        if self.n_c:
-            Phi, Qc = resonator(colour_frequency, colour_damping, dt)
-            self.Phi_c = Phi
-            self.Q_c = [v * Qc for v in np.asarray(colour_var, dtype=float)]  # σ_c,i²·Q_c per axis
-            for i in range(3):
-                k = 6 + 2 * i
-                self.F[k:k + 2, k:k + 2] = Phi
-                self.H0[i, k + 1] = 1.0 / (2.0 * math.pi * colour_frequency)
+        self.Phi_c = np.eye(self.n_c)  # block-diagonal Φ_c and σ_c²·Q_c of the shaped axes
+        self.Q_c = np.zeros((self.n_c, self.n_c))
+        for j, (i, f, z, v) in enumerate(shaped):
+            Phi, Qc = resonator(f, z, dt)
+            self.Phi_c[2 * j:2 * j + 2, 2 * j:2 * j + 2] = Phi
+            self.Q_c[2 * j:2 * j + 2, 2 * j:2 * j + 2] = v * Qc
+            self.H0[i, 7 + 2 * j] = 1.0 / (2.0 * math.pi * f)
+        self.F[6:, 6:] = self.Phi_c
         self.lead_T = np.asarray(fk_lead, dtype=float) / dt
         self.R0 = np.asarray(fk_var, dtype=float)
         self.R_rest = np.asarray(fk_var_rest, dtype=float)
@@ -125,10 +128,9 @@ class BiasKF:
         self.P = F @ self.P @ F.T + self.Q
         self.P[:3, :3] += np.diag((self.scale_T * w) ** 2)
         if self.n_c:
-            x[6:] = (x[6:].reshape(3, 2) @ self.Phi_c.T).ravel()
+            x[6:] = self.Phi_c @ x[6:]
             m2 = self.motion()
-            for i, Qc in enumerate(self.Q_c):
-                self.P[6 + 2 * i:8 + 2 * i, 6 + 2 * i:8 + 2 * i] += m2 / (m2 + self.m0_2) * Qc
+            self.P[6:, 6:] += m2 / (m2 + self.m0_2) * self.Q_c
         return singular
 
     def motion(self) -> float:

@@ -85,11 +85,11 @@ class FuzzyEKF(Core):
              start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
         Port("fk_colour", "parameter", "bias filters: SD of the FK's coloured (band-pass) error in motion, the "
              "resonant shaping state's", unit="rad", start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
-        Port("fk_colour_frequency", "parameter", "bias filters: centre frequency of the FK shaping state (0: no "
-             "shaping state, else 0.5-45 Hz: below the 50 Hz Nyquist frequency of the 10 ms step)", unit="Hz",
-             start=0.0, min=0.0, max=45.0),
-        Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state",
-             start=0.15, min=0.01, max=10.0),
+        Port("fk_colour_frequency", "parameter", "bias filters: centre frequency of the FK shaping state per axis "
+             "(0: no shaping state on that axis, else 0.5-45 Hz: below the 50 Hz Nyquist frequency of the 10 ms "
+             "step)", unit="Hz", start=(0.0,) * 3, min=0.0, max=45.0, **A3),
+        Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state "
+             "per axis", start=(0.15,) * 3, min=0.01, max=10.0, **A3),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
         Port("fk_lead", "parameter", "bias filters: time by which the FK attitude leads the true one "
@@ -136,8 +136,9 @@ class FuzzyEKF(Core):
         self.require("filter", p["filter"] in FILTERS, f"must be one of {', '.join(FILTERS)}")
         self.require("mode", p["mode"] in MODES, f"must be one of {', '.join(MODES)}")
         self.require("weighting", p["weighting"] in WEIGHTINGS, f"must be one of {', '.join(WEIGHTINGS)}")
-        self.require("fk_colour_frequency", p["fk_colour_frequency"] == 0.0 or p["fk_colour_frequency"] >= 0.5,
-                     "must be 0 (no shaping state) or >= 0.5 Hz")
+        f_c = p["fk_colour_frequency"]
+        self.require("fk_colour_frequency", bool(np.all((f_c == 0.0) | (f_c >= 0.5))),
+                     "each must be 0 (no shaping state on that axis) or >= 0.5 Hz")
         # ranges of single values: the ports' min/max (checked by Core)
         self._q = [float(v) for v in p["Q"]]
         self._r = [float(v) for v in p["R"]]

@@ -231,8 +231,7 @@ class Platform(Core):
         alpha = [(w - w0) / dt for w, w0 in zip(omega, self.omega_mech)]
         self.omega_mech = omega
         V = self.mode_axes
-        alpha = [V[0] * alpha[0] + V[3] * alpha[1] + V[6] * alpha[2], V[1] * alpha[0] + V[4] * alpha[1]
-                 + V[7] * alpha[2], V[2] * alpha[0] + V[5] * alpha[1] + V[8] * alpha[2]]  # Vᵀα
+        alpha = _times3_transposed(V, alpha)
         new = [(a00 * d + a01 * v + b0 * a, a10 * d + a11 * v + b1 * a)
                for (a00, a01, a10, a11, b0, b1), d, v, a in zip(self.mode, self.eta, self.eta_dot, alpha)]
         self.eta, self.eta_dot = [n[0] for n in new], [n[1] for n in new]
@@ -259,31 +258,33 @@ class Platform(Core):
             self.fm_gap += dt
         return q_meas, it, ok
 
+    def _low_passed_difference(self, a_bar: list, v: list, v_prev: list, dt: float, dt_prev: float) -> list[float]:
+        """ā + c(a − ā), a = (v − v_prev)/(½(dt + dt_prev)) (dt alone on the first), c = 1 − exp(−2π f_c dt),
+        f_c = fk_compliance_cutoff: the low-passed second difference of both quasi-static compensations."""
+        c = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
+        span = 0.5 * (dt + dt_prev) if dt_prev else dt
+        return [m + c * ((w - w0) / span - m) for m, w, w0 in zip(a_bar, v, v_prev)]
+
     def _quasi_static(self, q: list, dt: float) -> list[float]:
         """The load side of a compliance driven quasi-statically, q_L ≈ q − ā/ω² (ë + 2ζωė + ω²e = −q̈ well
-        below ω): v = Δq/dt, a = Δv/(½(dt + dt_prev)), ā += α(a − ā) with α = 1 − exp(−2π f_c dt)."""
-        alpha = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
+        below ω): v = Δq/dt, ā the low-passed Δv/dt (_low_passed_difference)."""
         v = [(a - b) / dt for a, b in zip(q, self.fk_q)]
-        span = 0.5 * (dt + self.fk_dt) if self.fk_dt else dt
-        self.fk_a = [m + alpha * ((w - w0) / span - m) for m, w, w0 in zip(self.fk_a, v, self.fk_v)]
+        self.fk_a = self._low_passed_difference(self.fk_a, v, self.fk_v, dt, self.fk_dt)
         self.fk_q, self.fk_v, self.fk_dt = list(q), v, dt
         return [x - m * k for x, m, k in zip(q, self.fk_a, self.fk_flex)]
 
     def _mode_deflected(self, att: list, dt: float) -> list[float]:
         """The FK attitude with the structural modes' quasi-static deflection (η̈ + 2ζωη̇ + ω²η = −Vᵀα, η ≈
-        −Vᵀα/ω² well below ω): ω_k = rotation_rate(R_k−1, R_k, dt), a = Δω/(½(dt + dt_prev)), ᾱ += c(a − ᾱ)
-        with c = 1 − exp(−2π f_c dt), R = R_fk·R(V·η)."""
+        −Vᵀα/ω² well below ω): ω_k = rotation_rate(R_k−1, R_k, dt), ᾱ the low-passed Δω/dt
+        (_low_passed_difference), R = R_fk·R(V·η)."""
         R = kin.rotation(*att)
         if self.fm_R is not None and dt > 0.0:
-            c = 1.0 - math.exp(-2.0 * math.pi * self.p["fk_compliance_cutoff"] * dt)
             w = rotation_rate(self.fm_R, R, dt)
-            span = 0.5 * (dt + self.fm_dt) if self.fm_dt else dt
-            self.fm_a = [m + c * ((u - u0) / span - m) for m, u, u0 in zip(self.fm_a, w, self.fm_w)]
+            self.fm_a = self._low_passed_difference(self.fm_a, w, self.fm_w, dt, self.fm_dt)
             self.fm_w, self.fm_dt = w, dt
         self.fm_R = R
-        V = self.mode_axes
-        a = self.fm_a  # η = −Vᵀᾱ/ω², δ = V·η
-        eta = [-k * (V[i] * a[0] + V[3 + i] * a[1] + V[6 + i] * a[2]) for i, k in enumerate(self.fk_flex_mode)]
+        V = self.mode_axes  # η = −Vᵀᾱ/ω², δ = V·η
+        eta = [-k * a for k, a in zip(self.fk_flex_mode, _times3_transposed(V, self.fm_a))]
         return kin.euler_angles(kin.product(R, kin.rotation(*_times3(V, eta))))
 
     @property
@@ -335,3 +336,9 @@ def _times3(V, x) -> list[float]:
     """V·x for a 3×3 V (nine floats row-major) and a 3-vector x."""
     return [V[0] * x[0] + V[1] * x[1] + V[2] * x[2], V[3] * x[0] + V[4] * x[1] + V[5] * x[2],
             V[6] * x[0] + V[7] * x[1] + V[8] * x[2]]
+
+
+def _times3_transposed(V, x) -> list[float]:
+    """Vᵀ·x for a 3×3 V (nine floats row-major) and a 3-vector x."""
+    return [V[0] * x[0] + V[3] * x[1] + V[6] * x[2], V[1] * x[0] + V[4] * x[1] + V[7] * x[2],
+            V[2] * x[0] + V[5] * x[1] + V[8] * x[2]]
