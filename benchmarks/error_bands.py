@@ -22,8 +22,7 @@ ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "filterpy KF")
 
 def band_rms(r, est: np.ndarray) -> np.ndarray:
     """(band, axis) RMS (°) of est − truth of record r over BANDS (periodogram of the mean-free error)."""
-    t = r["time"]
-    keep = t >= t[scoring.start_index(r)] + study.SKIP
+    keep = study.window(r)
     e = wrap_angle(est[keep] - study.vec(r, scoring.TRUTH)[keep]) / study.DEG
     e = e - e.mean(axis=0)
     f = np.fft.rfftfreq(len(e), study.DT)

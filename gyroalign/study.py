@@ -41,7 +41,7 @@ import numpy as np
 import gyroalign_components
 from gyroalign_components.common.rotation import wrap_angle
 
-from . import build, chain, experiments, paths, peers, scoring, ssp_build, system
+from . import build, chain, experiments, fusion_bound, paths, peers, scoring, ssp_build, system
 from .files import atomic_write
 
 RESULTS = paths.results_dir()  # ./results
@@ -126,12 +126,27 @@ def vec(r, name: str) -> np.ndarray:
     return scoring.vec(r, name)
 
 
+def window(r) -> np.ndarray:
+    """The scored samples of record r: from the rise of ``running`` + SKIP."""
+    t = r["time"]
+    return t >= t[scoring.start_index(r)] + SKIP
+
+
+def floor_of(r):
+    """(RMS, NaN, SD) per axis (°) of the LTI fusion floor (fusion_bound.floor) of record r's FK attitude and
+    compensated rates over the scored window: no filter of those two signals, linear and time-invariant,
+    gets below it."""
+    keep = window(r)
+    rms, sd = fusion_bound.floor(*(vec(r, n)[keep] for n in (scoring.TRUTH, "platform.att_fk", "platform.rate_true",
+                                                              "compensator.rate_comp")), DT, wrap=wrap_angle)
+    return rms * scoring.RAD_TO_DEG, np.full(3, np.nan), sd * scoring.RAD_TO_DEG
+
+
 def score_of(r, est: np.ndarray):
     """(RMS, max, SD) per axis of the attitude error of ``est`` (n, 3) of record r (scoring.py's window);
     SD is about the error's mean over the window (RMS² = mean² + SD²: the mean of a filter referenced to
     the FK is the FK's static geometry offset, which none can see)."""
-    t = r["time"]
-    keep = t >= t[scoring.start_index(r)] + SKIP
+    keep = window(r)
     e = wrap_angle(est[keep] - vec(r, scoring.TRUTH)[keep]) * scoring.RAD_TO_DEG
     return np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0), e.std(axis=0)
 
@@ -202,6 +217,7 @@ def scores(r, run: str, oracle_ekf: dict | None) -> dict:
             out[est] = score_of(q, vec(q, "fuzzy_ekf.att_est"))
     if run == "bias_kf":
         out["fk"] = score_of(r, vec(r, "platform.att_fk"))
+        out["floor"] = floor_of(r)
         out["gyro_static"] = score_of(r, vec(r, "compensator.att_gyro"))
         for name in PEERS:
             out[name] = score_of(r, peer_estimate(r, name))
@@ -286,8 +302,9 @@ ORACLE_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.04, 0.07, 0.1, 0.15, 0.25
 # the play out every search since picked 0. The lead through the gyro rate (fk_lead) is compared as a whole model
 # instead (GYRO_LEAD_KF in the ablation): it passes the bound at rest only with its threshold, and a search that
 # moves one parameter at a time cannot move both
-KF_GRIDS = {"fk_colour_frequency": [3.0, 3.5, 4.5, 6.0, 8.0], "fk_colour_damping": [0.1, 0.15, 0.25, 0.4],
-            "fk_colour": [x * DEG for x in (0.02, 0.035, 0.05, 0.07, 0.1, 0.15)],
+KF_ORDERS = (1, 2)  # fk_colour_order, an outer loop: each order has its own best width and SD
+KF_GRIDS = {"fk_colour_damping": [0.1, 0.15, 0.25, 0.4, 0.6], "fk_colour_frequency": [3.0, 3.5, 4.5, 6.0, 8.0],
+            "fk_colour": [x * DEG for x in (0.02, 0.035, 0.05, 0.07, 0.1, 0.15, 0.2)],
             "fk_error": [x * DEG for x in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05)],
             "scale_error": [0.0, 0.005, 0.01, 0.02], "fk_error_rate": [0.0, 0.002, 0.004, 0.008, 0.016]}
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
@@ -449,7 +466,8 @@ def tune(workers: int = 2) -> dict:
     with the search's start (experiments.BEST_KF as frozen before), so that every case weighs by its
     relative change (not by 1/RMS_FK, which weighs the motions whose FK is worst least); bias_kf's values
     only among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
-    its fk_error_rest (fk_rest_error) and bias_sigma0 (bias_prior) measured, not searched."""
+    one search per fk_colour_order of KF_ORDERS (the order of least total cost kept), its fk_error_rest
+    (fk_rest_error) and bias_sigma0 (bias_prior) measured, not searched."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -468,9 +486,16 @@ def tune(workers: int = 2) -> dict:
                                                                       if s == "rest"]),
                 "bias_sigma0": bias_prior(keys, _BASES)}
         start = {k: experiments.BEST_KF[k] for k in KF_GRIDS}
-        weight = fk / np.linalg.norm(kf_cost(rest)(start) * fk, axis=1)[:, None]  # cost·weight = RMS/‖RMS_0‖
-        out = {"bias_kf": {**rest, **coordinate_search(kf_cost(rest), start, KF_GRIDS, passes=2, bound=1.0 + EQUAL,
-                                                       weight=weight)}}  # the target: never worse than FK
+        frozen = {**rest, "fk_colour_order": experiments.BEST_KF.get("fk_colour_order", 1)}
+        weight = fk / np.linalg.norm(kf_cost(frozen)(start) * fk, axis=1)[:, None]  # cost·weight = RMS/‖RMS_0‖
+        found = []
+        for order in KF_ORDERS:
+            fixed = {**rest, "fk_colour_order": order}
+            v = coordinate_search(kf_cost(fixed), start, KF_GRIDS, passes=2, bound=1.0 + EQUAL,
+                                  weight=weight)  # the target: never worse than FK
+            found.append((float(np.sum(kf_cost(fixed)(v) * weight)), {**fixed, **v}))
+            print(f"bias_kf, fk_colour_order {order}: cost {found[-1][0]:.3f}", flush=True)
+        out = {"bias_kf": min(found, key=lambda c: c[0])[1]}
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
         print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {[f'{v:.6f}' for v in worst]}",
               flush=True)
@@ -551,9 +576,9 @@ def _raw_bias_file(cache: Path, scenario: str, seeds) -> Path:
 
 
 # the modules of gyroalign the study's runs execute (tests/test_study.py checks them against the imports)
-RUN_MODULES = ("alignment", "bridge", "build", "calibration", "chain", "experiments", "files", "fmu_build", "master",
-               "model_description", "native_loop", "paths", "peers", "result_csv", "scoring", "ssp_build",
-               "ssp_system", "stepping", "system", "units")
+RUN_MODULES = ("alignment", "bridge", "build", "calibration", "chain", "experiments", "files", "fmu_build",
+               "fusion_bound", "master", "model_description", "native_loop", "paths", "peers", "result_csv", "scoring",
+               "ssp_build", "ssp_system", "stepping", "system", "units")
 
 
 def cache_dir() -> Path:
@@ -687,6 +712,7 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
 def report(raw: dict, best: str = "bias_kf") -> str:
     stats = summary(raw)
     sc, ests = raw["scenarios"], estimators(stats)
+    ests_all = {k[1] for k in stats}
     n = len(raw["seeds"])
     peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
     L = ["# Attitude estimators over nine motions (issue 12)", "",
@@ -715,9 +741,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
          "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
-    for e in ests:
-        L.append(f"| {LABELS[e]} | " + " | ".join(f"{stats[(s, e)]['norm']:.4f}" for s in sc) + " |")
-    for ref, name in (("oracle", "oracle"), (None, "best peer")):
+    floor = ("floor" in ests_all) and [("floor", FLOOR_LABEL)] or []
+    for e, label in [(e, LABELS[e]) for e in ests] + floor:
+        L.append(f"| {label} | " + " | ".join(f"{stats[(s, e)]['norm']:.4f}" for s in sc) + " |")
+    for ref, name in (("oracle", "oracle"), (None, "best peer")) + (("floor", "floor"),) * bool(floor):
         L.append(f"| **{best} / {name}** | " + " | ".join(
             f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
     L += ["", "## The error about its mean: SD norm (°)", "",
@@ -725,10 +752,13 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "geometry offset (the real mechanism's against the nominal one the FK solves; FK at rest is that "
           "offset and nothing else), which neither the FK nor the gyro can see; the SD is what a filter acts on.", "",
           "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
-    for e in ests:
-        L.append(f"| {LABELS[e]} | " + " | ".join(f"{stats[(s, e)]['sd_norm']:.4f}" for s in sc) + " |")
+    for e, label in [(e, LABELS[e]) for e in ests] + floor:
+        L.append(f"| {label} | " + " | ".join(f"{stats[(s, e)]['sd_norm']:.4f}" for s in sc) + " |")
     L.append(f"| **{best} / best peer** | " + " | ".join(
         f"{stats[(s, best)]['sd_norm'] / min(stats[(s, p)]['sd_norm'] for p in PEERS):.2f}" for s in sc) + " |")
+    if floor:
+        L.append(f"| **{best} / floor** | " + " | ".join(
+            f"{stats[(s, best)]['sd_norm'] / stats[(s, 'floor')]['sd_norm']:.2f}" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     over = [s for s in sc if stats[(s, best)]["norm"] > stats[(s, "oracle")]["norm"]]
@@ -748,6 +778,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "their plain models (one gain, or one time constant, per axis) cannot single out the ringing's band. "
           + (f"Above 0.9 × the best peer: {', '.join(peer_over)}." if peer_over else
              "bias_kf is within 0.9 × the best peer on every scenario."),
+          *([floor_note(stats, sc, best, peer_best, peer_over)] if floor else []),
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
           "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error): the estimate is "
           "FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
@@ -778,6 +809,35 @@ def report(raw: dict, best: str = "bias_kf") -> str:
         L.append(f"| {s} | {_fmt(o['fk_error'], 1 / DEG)} | {_fmt(o['bias_instability'], 3600 / DEG)} | "
                  f"{_fmt(o['arw'], 1 / DEG)} |")
     return "\n".join(L) + "\n"
+
+
+FLOOR_LABEL = "floor: any LTI fusion of the FK and the gyro, causal or not (gyroalign/fusion_bound.py)"
+
+
+def floor_note(stats, sc, best: str, peer_best: dict, peer_over: list) -> str:
+    """The report's line on the LTI fusion floor: where bias_kf, the best peer and 0.9 × the best peer stand."""
+    def peer(s, k):
+        return peer_best[s] if k == "norm" else min(stats[(s, p)][k] for p in PEERS)
+
+    def ratio(f, k):  # (min–max over the scenarios in motion) of f(s, k) / the floor's
+        v = [f(s, k) / stats[(s, "floor")][k] for s in sc if s != "rest"]
+        return f"{min(v):.2f}–{max(v):.2f}"
+
+    def ours(s, k):
+        return stats[(s, best)][k]
+
+    line = ("- the floor: per run, the least error of any linear time-invariant fusion of the FK attitude and "
+            "the integrated rates, causal or not, from the two errors' spectra and cross-spectrum (Welch, 10 s "
+            "segments), mean over the pairs; at rest it is FK. In motion bias_kf is at "
+            f"{ratio(ours, 'norm')} × the floor's RMS ({ratio(ours, 'sd_norm')} × its SD), the best peer at "
+            f"{ratio(peer, 'norm')} ({ratio(peer, 'sd_norm')}). No causal filter reaches a non-causal floor (in "
+            "continuous time the smoother of a random walk in white noise has half the filter's variance), and "
+            "the floor's per-frequency weights use every line of the sines' periodic errors, which a filter of a "
+            "few states cannot single out.")
+    for s in peer_over:
+        line += (f" On {s}, 0.9 × the best peer is {0.9 * peer(s, 'norm') / stats[(s, 'floor')]['norm']:.2f} × the "
+                 f"floor's RMS ({0.9 * peer(s, 'sd_norm') / stats[(s, 'floor')]['sd_norm']:.2f} × its SD).")
+    return line
 
 
 def _fmt(v, k) -> str:

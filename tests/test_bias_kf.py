@@ -41,6 +41,8 @@ def test_constant_bias_is_recovered_on_a_noise_free_run(filt):
 
 @pytest.mark.parametrize("kw", [{"filter": "bias_kf", "fk_colour": [0.05 * DEG] * 3, "fk_colour_frequency": [4.5] * 3,
                                  "scale_error": [0.02] * 3},
+                                {"filter": "bias_kf", "fk_colour": [0.1 * DEG] * 3, "fk_colour_order": 2,
+                                 "fk_colour_frequency": [6.0, 4.5, 0.0], "fk_colour_damping": [0.4] * 3},
                                 {"filter": "adaptive_bias_kf", "adapt_time": [1.0, 5.0, 30.0]},
                                 {"filter": "bias_kf", "fk_lead": [0.003, 0.002, 0.001],
                                  "fk_error_rest": [0.002 * DEG] * 3, "fk_error_rate": [0.006, 0.008, 0.012],
@@ -72,10 +74,36 @@ def test_resonator_is_the_exact_sampled_oscillator_of_unit_band_pass_sd(f, zeta,
 
     from gyroalign_components.fuzzy_ekf.bias_kf import resonator
     w = 2 * math.pi * f
-    Phi, Qc = resonator(f, zeta, T)
+    Phi, Qc, C = resonator(f, zeta, T)
     np.testing.assert_allclose(Phi, expm(np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]]) * T), rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(solve_discrete_lyapunov(Phi, Qc), np.diag([1.0, w * w]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(C, [0.0, 1.0 / w])
     assert np.min(np.linalg.eigvalsh(Qc)) > 0.0
+
+
+@pytest.mark.parametrize("f, zeta", [(6.0, 0.4), (4.5, 0.15)])
+def test_two_resonators_in_series_are_a_steeper_band_pass_of_unit_sd(f, zeta):
+    """Order 2: Φ_c is scipy's e^{A T} of the two resonators in series (the second driven by 2ζω ṙ_1), Q_c
+    keeps the sampled process stationary with C P_c Cᵀ = 1 (scipy's discrete Lyapunov solution), Q_c is
+    positive definite, and the output's spectrum, |C (jω' − A)⁻¹ B|², is the single resonator's squared
+    (unit gain at f_c): below f_c it falls twice as steeply."""
+    from scipy.linalg import expm, solve_discrete_lyapunov
+
+    from gyroalign_components.fuzzy_ekf.bias_kf import resonator
+    T, w = 0.01, 2 * math.pi * f
+    Phi, Qc, C = resonator(f, zeta, T, order=2)
+    R = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+    A = np.block([[R, np.zeros((2, 2))], [np.array([[0.0, 0.0], [0.0, 2 * zeta * w]]), R]])
+    np.testing.assert_allclose(Phi, expm(A * T), rtol=1e-10, atol=1e-12)
+    P = solve_discrete_lyapunov(Phi, Qc)
+    assert abs(C @ P @ C - 1.0) < 1e-9
+    assert np.min(np.linalg.eigvalsh(Qc)) > 0.0
+    B = np.array([0.0, 1.0, 0.0, 0.0])
+    for fr in (0.5, 2.0, f, 12.0):
+        s = 2j * math.pi * fr
+        one = s / (s * s + 2 * zeta * w * s + w * w)  # ṙ_1 per unit w
+        two = C @ np.linalg.solve(s * np.eye(4) - A, B)
+        np.testing.assert_allclose(abs(two), abs(one) ** 2 * 2 * zeta * w / w, rtol=1e-9)
 
 
 def test_shaping_state_takes_a_band_pass_fk_error_out():
@@ -265,7 +293,7 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
                                  {"fk_colour_frequency": [4.5, 0.2, 4.5]}, {"fk_colour_frequency": [4.5, 4.5, 50.0]},
                                  {"fk_colour_frequency": 4.5},
                                  {"fk_colour_damping": [0.15, 0.0, 0.15]}, {"fk_colour": [-1e-3] * 3},
-                                 {"scale_error": [2.0] * 3},
+                                 {"scale_error": [2.0] * 3}, {"fk_colour_order": 0}, {"fk_colour_order": 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},
                                  {"motion_time": 0.0}, {"fk_error_rate": [-0.001] * 3},
                                  {"fk_lead_threshold": -0.001}, {"fk_delay": [-0.001] * 3}, {"fk_delay": [0.2] * 3}])

@@ -37,6 +37,15 @@ def test_bias_filter_is_never_worse_than_fk_on_an_axis(norms):
     assert np.all(sc["bias_kf"][0] < sc["fk"][0])
 
 
+def test_the_lti_fusion_floor_is_below_every_filter_of_the_two_signals(norms):
+    """The floor of any linear time-invariant fusion of the FK and the rates (fusion_bound.py, non-causal) is
+    below bias_kf, the adaptive one, the oracle, FK and every peer, in RMS and in SD about the mean."""
+    n, sc = norms
+    for e in ("bias_kf", "adaptive_bias_kf", "oracle", "fk", *study.PEERS):
+        assert n["floor"] < n[e], e
+        assert np.linalg.norm(sc["floor"][2]) < np.linalg.norm(sc[e][2]), e
+
+
 def test_report_has_every_estimator_and_the_targets(norms):
     _, sc = norms
     thesis_run = {"fuzzy_ekf", "ekf_fixed", "ekf_ratio", "fk_encoders", "gyro_dyn"}
@@ -48,7 +57,7 @@ def test_report_has_every_estimator_and_the_targets(norms):
            "bias": {("multisine", SEEDS, "bias_kf"): (np.zeros(3), np.full(3, 1e-3))}, "series": None, "wall": 1.0,
            "scores": {("multisine", s, run): v for s in pairs for run, v in per_run.items()}}
     text = study.report(raw)
-    for label in study.LABELS.values():
+    for label in (*study.LABELS.values(), study.FLOOR_LABEL, "- the floor: per run"):
         assert label in text
     assert "| bias_kf RMS norm ≤ oracle on every scenario |" in text
 

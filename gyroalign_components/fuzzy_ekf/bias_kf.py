@@ -52,14 +52,27 @@ from ..common.linear import zoh
 from .ekf import inv3_sym, process_jacobian, rate_matrix
 
 
-def resonator(frequency: float, damping: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Φ_c, Q_c) of r̈ + 2ζω ṙ + ω² r = w over dt, scaled so that the band-pass output ṙ/ω has unit SD:
-    Φ_c = e^{A T}, Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c = diag(1, ω²), the stationary covariance (var ṙ =
-    ω²·var r and cov(r, ṙ) = 0 for any ζ > 0)."""
-    w = 2.0 * math.pi * frequency
-    Phi, _ = zoh(np.array([[0.0, 1.0], [-w * w, -2.0 * damping * w]]), np.zeros((2, 1)), dt)
-    Pc = np.diag([1.0, w * w])
-    return Phi, Pc - Phi @ Pc @ Phi.T
+def resonator(frequency: float, damping: float, dt: float, order: int = 1) -> tuple[np.ndarray, np.ndarray,
+                                                                                       np.ndarray]:
+    """(Φ_c, Q_c, C) of ``order`` resonators in series over dt, the first driven by white noise w, each next
+    by 2ζω times the last one's ṙ (unit gain at ω), scaled so that the band-pass output C·x = ṙ_n/ω has
+    unit SD: Φ_c = e^{A T}, Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c the stationary covariance (A P_c + P_c Aᵀ +
+    B Bᵀ = 0, then scaled; one resonator: P_c = diag(1, ω²), var ṙ = ω²·var r and cov(r, ṙ) = 0 for any
+    ζ > 0). Each more resonator steepens the skirts by f² below f_c and by 1/f² above."""
+    w, n = 2.0 * math.pi * frequency, 2 * order
+    A = np.zeros((n, n))
+    for k in range(0, n, 2):
+        A[k:k + 2, k:k + 2] = [[0.0, 1.0], [-w * w, -2.0 * damping * w]]
+        if k:
+            A[k + 1, k - 1] = 2.0 * damping * w
+    BB = np.zeros((n, n))
+    BB[1, 1] = 1.0
+    P = np.linalg.solve(np.kron(np.eye(n), A) + np.kron(A, np.eye(n)), -BB.ravel()).reshape(n, n)
+    C = np.zeros(n)
+    C[-1] = 1.0 / w
+    P = 0.5 * (P + P.T) / (C @ P @ C)
+    Phi, _ = zoh(A, np.zeros((n, 1)), dt)
+    return Phi, P - Phi @ P @ Phi.T, C
 
 
 class BiasKF:
@@ -68,14 +81,15 @@ class BiasKF:
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency,
                  colour_damping, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
                  motion_threshold: float, motion_time: float, rate_var, lead_threshold: float = 0.0,
-                 fk_delay=(0.0, 0.0, 0.0)):
+                 fk_delay=(0.0, 0.0, 0.0), colour_order: int = 1):
         """Per-axis noises as arrays; colour_var σ_c², colour_frequency f_c (0: no shaping state on that axis)
         and colour_damping ζ_c per axis; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis;
         fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l;
-        fk_delay d per axis."""
+        fk_delay d per axis; colour_order resonators in series per shaped axis."""
         shaped = [(i, f, z, v) for i, (f, z, v) in enumerate(zip(colour_frequency, colour_damping, colour_var))
                   if f > 0.0]  # (axis, f_c, ζ_c, σ_c²) of the axes with a shaping state
-        self.n_c = 2 * len(shaped)
+        m = 2 * colour_order  # states per shaped axis
+        self.n_c = m * len(shaped)
         n = 6 + self.n_c
         self.x = np.zeros(n)
         self.x[:3] = x0
@@ -88,10 +102,10 @@ class BiasKF:
         self.Phi_c = np.eye(self.n_c)  # block-diagonal Φ_c and σ_c²·Q_c of the shaped axes
         self.Q_c = np.zeros((self.n_c, self.n_c))
         for j, (i, f, z, v) in enumerate(shaped):
-            Phi, Qc = resonator(f, z, dt)
-            self.Phi_c[2 * j:2 * j + 2, 2 * j:2 * j + 2] = Phi
-            self.Q_c[2 * j:2 * j + 2, 2 * j:2 * j + 2] = v * Qc
-            self.H0[i, 7 + 2 * j] = 1.0 / (2.0 * math.pi * f)
+            Phi, Qc, C = resonator(f, z, dt, colour_order)
+            self.Phi_c[m * j:m * j + m, m * j:m * j + m] = Phi
+            self.Q_c[m * j:m * j + m, m * j:m * j + m] = v * Qc
+            self.H0[i, 6 + m * j:6 + m * j + m] = C
         self.F[6:, 6:] = self.Phi_c
         self.lead_T = np.asarray(fk_lead, dtype=float) / dt
         self.R0 = np.asarray(fk_var, dtype=float)

@@ -90,6 +90,9 @@ class FuzzyEKF(Core):
              "step)", unit="Hz", start=(0.0,) * 3, min=0.0, max=45.0, **A3),
         Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state "
              "per axis", start=(0.15,) * 3, min=0.01, max=10.0, **A3),
+        Port("fk_colour_order", "parameter", "bias filters: resonators in series in the FK shaping state, 1 or 2 "
+             "(the second steepens its band-pass skirts by f^2; a third's Q is singular in double precision)",
+             type="Integer", unit="", start=1, min=1, max=2),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
         Port("fk_lead", "parameter", "bias filters: time by which the FK attitude leads the true one "
@@ -174,7 +177,7 @@ class FuzzyEKF(Core):
                       p["fk_colour"] ** 2, p["fk_colour_frequency"], p["fk_colour_damping"], p["scale_error"],
                       p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
                       p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
-                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"])
+                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"], p["fk_colour_order"])
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
