@@ -23,6 +23,8 @@ VARIANTS = {
     "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF, no shaping state)":
         {**study.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3},
     "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": [0.0] * 3},
+    "one resonator (the last round's BEST_KF, study.SHAPED_KF)": study.SHAPED_KF,
+    "one resonator, BEST_KF's widths (fk_colour_order 1)": {"fk_colour_order": 1},
     "shaping state at 4.5 Hz": {"fk_colour_frequency": [4.5] * 3},
     "shaping state twice as wide (fk_colour_damping × 2)":
         {"fk_colour_damping": [2 * v for v in experiments.BEST_KF["fk_colour_damping"]]},

@@ -48,10 +48,10 @@ DEG = 3.141592653589793 / 180.0
 PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
-# RRW; the FK's coloured error (the resonant shaping state), its white error in motion and the scale-factor
-# uncertainty per axis frozen from `python -m gyroalign.study --tune` on its tuning seed pairs
-# (results/estimators.md); measured there: the
-# FK's error at rest (study.fk_rest_error: the FK is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
+# RRW; the FK's coloured error (the shaping state: two resonators in series per axis), its white error in
+# motion and the scale-factor uncertainty per axis frozen from `python -m gyroalign.study --tune` on its tuning
+# seed pairs (results/estimators.md); measured there: the FK's error at rest (study.fk_rest_error: the FK
+# is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 128.9 °/h RMS, bias_sigma0)
 # and no low pass: its lag (2ζ/ω_n = 11 ms at 20 Hz) is a pure error of the rate where the plate rings, the
 # band the filter must take from the gyro
@@ -64,9 +64,9 @@ BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSI
                  "fk_mode": list(MODE_FREQUENCY)}
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
            "fk_error": [0.01 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3,
-           "scale_error": [0.01, 0.0, 0.0], "fk_error_rate": [0.0] * 3,
-           "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_frequency": [6.0] * 3,
-           "fk_colour_damping": [0.15] * 3}
+           "scale_error": [0.0] * 3, "fk_error_rate": [0.0] * 3,
+           "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_order": 2, "fk_colour_frequency": [6.0] * 3,
+           "fk_colour_damping": [0.25, 0.4, 0.4]}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.02 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {
