@@ -4,16 +4,17 @@ transmissions and the plate that the encoders do not see), with a model of the F
 error (its lead on the truth and its growth with the motion).
 
 State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, on each
-axis i whose f_c,i = ω_c,i/2π > 0 the state [r, ṙ] of r̈ + 2ζ_c,i ω_c,i ṙ + ω_c,i² r = w (each axis at its
-own frequency and width); input u = statically compensated rate; measurement z = FK attitude. One step, T = dt:
+axis i whose f_c,i = ω_c,i/2π > 0 the state of n = colour_order resonators in series (each axis at its own
+frequency and width): [r₁, ṙ₁] of r̈₁ + 2ζ_c ω_c ṙ₁ + ω_c² r₁ = w, then [r₂, ṙ₂] of r̈₂ + 2ζ_c ω_c ṙ₂ +
+ω_c² r₂ = 2ζ_c ω_c ṙ₁; input u = statically compensated rate; measurement z = FK attitude. One step, T = dt:
     ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u)
     F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, Φ_c]]
     Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c)      N ARW, B bias instability, K RRW (the
                                                                       gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
-    h  = a⁻ + g·τ_l∘ȧ + ṙ/ω_c,  ȧ = E(a)ω                           the FK leads the truth by τ_l (the
+    h  = a⁻ + g·τ_l∘ȧ + ṙ_n/ω_c,  ȧ = E(a)ω                         the FK leads the truth by τ_l (the
                                                                       encoders sit before the transmissions' play)
-    H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C = [0 1/ω_c,i] per axis
+    H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C picks ṙ_n/ω_c,i
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise
     z_d,i = z_i(t − d_i)  (d = fk_delay; linear interpolation        the same lead taken out of the FK's
@@ -22,11 +23,11 @@ own frequency and width); input u = statically compensated rate; measurement z =
                                                                       load's ringing the FK does not see
     y  = wrap(z_d − h),  S = H P⁻ Hᵀ + R,  K = P⁻ Hᵀ S⁻¹
     x  = x⁻ + K y,  P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ, symmetrised   (Joseph form)
-The shaping state is a band-pass error, ṙ/ω_c, of SD σ_c (fk_colour) in steady motion: Φ_c = e^{A_c T}, and
-Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c = diag(1, ω_c²), the stationary covariance of unit SD, so the sampled
+The shaping state is a band-pass error, ṙ_n/ω_c, of SD σ_c (fk_colour) in steady motion: Φ_c = e^{A_c T},
+and Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c the stationary covariance of unit SD (resonator()), so the sampled
 process keeps it. It has no power at zero frequency (the FK's slow error is the white R's), it peaks at
-f_c with the width ζ_c, and w_m = m²/(m² + m_0²) (the motion weight of R below) switches it off at
-rest, where the FK does not ring; it starts at 0 at the rise.
+f_c with the width ζ_c, its skirts fall as fⁿ below f_c, and w_m = m²/(m² + m_0²) (the motion weight of R
+below) switches it off at rest, where the FK does not ring; it starts at 0 at the rise.
 R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
 is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
 transmissions' and the plate's ringing the encoders do not see), growing on axis i by σ_ω,i per unit of
@@ -58,7 +59,7 @@ def resonator(frequency: float, damping: float, dt: float, order: int = 1) -> tu
     by 2ζω times the last one's ṙ (unit gain at ω), scaled so that the band-pass output C·x = ṙ_n/ω has
     unit SD: Φ_c = e^{A T}, Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c the stationary covariance (A P_c + P_c Aᵀ +
     B Bᵀ = 0, then scaled; one resonator: P_c = diag(1, ω²), var ṙ = ω²·var r and cov(r, ṙ) = 0 for any
-    ζ > 0). Each more resonator steepens the skirts by f² below f_c and by 1/f² above."""
+    ζ > 0). n resonators: the amplitude falls as (f/f_c)ⁿ below f_c and (f_c/f)ⁿ above."""
     w, n = 2.0 * math.pi * frequency, 2 * order
     A = np.zeros((n, n))
     for k in range(0, n, 2):

@@ -91,7 +91,7 @@ class FuzzyEKF(Core):
         Port("fk_colour_damping", "parameter", "bias filters: damping ratio (relative width) of the FK shaping state "
              "per axis", start=(0.15,) * 3, min=0.01, max=10.0, **A3),
         Port("fk_colour_order", "parameter", "bias filters: resonators in series in the FK shaping state, 1 or 2 "
-             "(the second steepens its band-pass skirts by f^2; a third's Q is singular in double precision)",
+             "(with two the band-pass skirts fall as f^2 instead of f; a third's Q is singular in double precision)",
              type="Integer", unit="", start=1, min=1, max=2),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
