@@ -8,10 +8,13 @@ its error spectrum |H|²S_z + |1 − H|²S_g + 2 Re(H(1 − H)*S_zg) is least at
     S_min = (S_z S_g − |S_zg|²) / (S_z + S_g − 2 Re S_zg)        (S_zg = 0: S_z S_g / (S_z + S_g)),
 so no such filter, causal or not, with or without bias or shaping states, gets the SD of its error below
 √∫S_min df, or its RMS below √(mean(e_z)² + ∫S_min df): at f = 0 the gyro's integral has no level, so the
-mean error is the FK's (its static geometry offset). The spectra are Welch estimates (Hann window of
-NPERSEG samples, half overlap, each segment's linear trend out) of one record; the cross-spectrum's estimate
-biases |S_zg|² up, so the floor, if anything, comes out low. A time-varying filter (bias_kf's motion
-weight) is not bound by it at the start of motion, only once the motion is steady.
+mean error is the FK's (its static geometry offset). That is for the true spectra; here they are Welch
+estimates of one record (Hann window of NPERSEG samples, half overlap, each segment's linear trend out),
+so the floor is an estimate: low by the bias of |S_zg|²'s estimate (S_z S_g over the number of segments:
+up to 20 % on 55 s of white errors, tests/test_fusion_bound.py) and the lowest bins the detrending takes,
+high where the two errors' relation changes within the window's main lobe (±0.2 Hz; the 5 s sine's
+harmonics are 0.2 Hz apart), and it is never above FK alone (H = 1), var(e_z). A filter whose gain moves
+with the motion (bias_kf's motion weight) is not an LTI filter, so the floor does not strictly bind it.
 """
 from __future__ import annotations
 
@@ -30,15 +33,15 @@ def euler_rate_error(att: np.ndarray, e_r: np.ndarray) -> np.ndarray:
 
 
 def floor_variance(e_z: np.ndarray, e_g: np.ndarray, dt: float, nperseg: int = NPERSEG) -> np.ndarray:
-    """∫S_min df per axis (f > 0): the least variance about its mean of an LTI fusion whose FK error is
-    e_z (n, 3) and whose gyro integral's error is e_g (n, 3) (each Welch segment's linear trend out)."""
+    """min(∫S_min df, var e_z) per axis (f > 0): the least variance about its mean of an LTI fusion whose FK
+    error is e_z (n, 3) and whose gyro integral's error is e_g (n, 3) (each Welch segment's linear trend out)."""
     kw = dict(fs=1.0 / dt, nperseg=nperseg, detrend="linear", axis=0)
     f, S_z = welch(e_z, **kw)
     _, S_g = welch(e_g, **kw)
     _, S_zg = csd(e_z, e_g, **kw)  # E[Z* G]: its real part and modulus are E[Z G*]'s
     S_z, S_g, S_zg = S_z[1:], S_g[1:], S_zg[1:]  # f = 0: the mean, the FK's
     S_min = (S_z * S_g - np.abs(S_zg) ** 2) / (S_z + S_g - 2.0 * S_zg.real)
-    return np.sum(np.maximum(S_min, 0.0), axis=0) * (f[1] - f[0])
+    return np.minimum(np.sum(np.maximum(S_min, 0.0), axis=0) * (f[1] - f[0]), e_z.var(axis=0))
 
 
 def floor(truth: np.ndarray, fk: np.ndarray, rate_true: np.ndarray, rate: np.ndarray, dt: float,

@@ -762,9 +762,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
         L.append(f"| {label} | " + " | ".join(f"{stats[(s, e)]['sd_norm']:.4f}" for s in sc) + " |")
     L.append(f"| **{best} / best peer** | " + " | ".join(
         f"{stats[(s, best)]['sd_norm'] / min(stats[(s, p)]['sd_norm'] for p in PEERS):.2f}" for s in sc) + " |")
-    if floor:
+    if floor:  # at rest the floor's SD is FK's, rounding: no ratio
         L.append(f"| **{best} / floor** | " + " | ".join(
-            f"{stats[(s, best)]['sd_norm'] / stats[(s, 'floor')]['sd_norm']:.2f}" for s in sc) + " |")
+            f"{stats[(s, best)]['sd_norm'] / stats[(s, 'floor')]['sd_norm']:.2f}"
+            if stats[(s, "floor")]["sd_norm"] > 1e-9 else "–" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
     over = [s for s in sc if stats[(s, best)]["norm"] > stats[(s, "oracle")]["norm"]]
@@ -784,7 +785,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "their plain models (one gain, or one time constant, per axis) cannot single out the ringing's band. "
           + (f"Above 0.9 × the best peer: {', '.join(peer_over)}." if peer_over else
              "bias_kf is within 0.9 × the best peer on every scenario."),
-          *([floor_note(stats, sc, best, peer_best, peer_over)] if floor else []),
+          *([floor_note(stats, sc, best, peer_best, peer_over)] if floor and set(sc) - {"rest"} else []),
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
           "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error): the estimate is "
           "FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
@@ -832,9 +833,11 @@ def floor_note(stats, sc, best: str, peer_best: dict, peer_over: list) -> str:
     def ours(s, k):
         return stats[(s, best)][k]
 
-    line = ("- the floor: per run, the least error of any linear time-invariant fusion of the FK attitude and "
-            "the integrated rates, causal or not, from the two errors' spectra and cross-spectrum (Welch, 10 s "
-            "segments), mean over the pairs; at rest it is FK. In motion bias_kf is at "
+    line = ("- the floor: per run, an estimate of the least error of any linear time-invariant fusion of the FK "
+            "attitude and the integrated rates, causal or not, from the two errors' spectra and cross-spectrum "
+            "(Welch, 10 s segments; low by the cross-spectrum's estimation bias, up to 20 % on white errors, high "
+            "where the errors' relation changes within 0.2 Hz: gyroalign/fusion_bound.py), mean over the pairs; "
+            "at rest it is FK. In motion bias_kf is at "
             f"{ratio(ours, 'norm')} × the floor's RMS ({ratio(ours, 'sd_norm')} × its SD), the best peer at "
             f"{ratio(peer, 'norm')} ({ratio(peer, 'sd_norm')}). No causal filter reaches a non-causal floor (in "
             "continuous time the smoother of a random walk in white noise has half the filter's variance), and "

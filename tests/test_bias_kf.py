@@ -106,6 +106,16 @@ def test_two_resonators_in_series_are_a_steeper_band_pass_of_unit_sd(f, zeta):
         np.testing.assert_allclose(abs(two), abs(one) ** 2 * 2 * zeta * w / w, rtol=1e-9)
 
 
+def test_two_resonators_at_the_lowest_frequencies_have_a_positive_semidefinite_q():
+    """0.5–0.75 Hz, every width: the rounding of P_c − Φ_c P_c Φ_cᵀ gave eigenvalues of −1e-13 relative there;
+    Q_c is positive semi-definite to 1e-18 relative."""
+    from gyroalign_components.fuzzy_ekf.bias_kf import resonator
+    for f in (0.5, 0.6, 0.73):
+        for zeta in (0.01, 0.1, 1.0, 10.0):
+            lam = np.linalg.eigvalsh(resonator(f, zeta, 0.01, order=2)[1])
+            assert lam[0] >= -1e-18 * lam[-1], (f, zeta, lam)
+
+
 def test_shaping_state_takes_a_band_pass_fk_error_out():
     """FK = truth + a 0.1° tone at 4.5 Hz (the transmissions' ringing) + 0.01° white, the gyro with 0.05 °/√s
     angle random walk: the plain filter (fk_error 0.01°) follows the tone; with the resonant shaping state at

@@ -54,7 +54,7 @@ def test_white_fk_and_gyro_noise_give_the_wiener_floor(n_samples, low):
 
 def test_a_tone_on_the_fk_is_taken_out():
     """A 0.1° tone at 4.5 Hz on the FK (the transmissions' ringing) and a gyro with 0.05 °/√s: the floor is
-    far below the tone's 0.071° RMS (the gyro carries that band) and below the gyro-only error."""
+    far below the tone's 0.071° RMS (the gyro carries that band)."""
     rng = np.random.default_rng(3)
     t = np.arange(N) * T
     deg = math.pi / 180

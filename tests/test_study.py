@@ -39,7 +39,9 @@ def test_bias_filter_is_never_worse_than_fk_on_an_axis(norms):
 
 def test_the_lti_fusion_floor_is_below_every_filter_of_the_two_signals(norms):
     """The floor of any linear time-invariant fusion of the FK and the rates (fusion_bound.py, non-causal) is
-    below bias_kf, the adaptive one, the oracle, FK and every peer, in RMS and in SD about the mean."""
+    below bias_kf, the adaptive one, the oracle, FK and every peer, in RMS and in SD about the mean (a sanity
+    check: on these 25 s windows, few Welch segments, the estimate comes out low; its accuracy is
+    tests/test_fusion_bound.py's)."""
     n, sc = norms
     for e in ("bias_kf", "adaptive_bias_kf", "oracle", "fk", *study.PEERS):
         assert n["floor"] < n[e], e

@@ -59,21 +59,26 @@ def resonator(frequency: float, damping: float, dt: float, order: int = 1) -> tu
     by 2ζω times the last one's ṙ (unit gain at ω), scaled so that the band-pass output C·x = ṙ_n/ω has
     unit SD: Φ_c = e^{A T}, Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c the stationary covariance (A P_c + P_c Aᵀ +
     B Bᵀ = 0, then scaled; one resonator: P_c = diag(1, ω²), var ṙ = ω²·var r and cov(r, ṙ) = 0 for any
-    ζ > 0). n resonators: the amplitude falls as (f/f_c)ⁿ below f_c and (f_c/f)ⁿ above."""
-    w, n = 2.0 * math.pi * frequency, 2 * order
-    A = np.zeros((n, n))
-    for k in range(0, n, 2):
+    ζ > 0). n resonators: the amplitude falls as (f/f_c)ⁿ below f_c and (f_c/f)ⁿ above. Two at the lowest
+    frequencies (0.5–0.75 Hz) give Q_c eigenvalues of −1e-13 relative, rounding: those are set to 0."""
+    w, size = 2.0 * math.pi * frequency, 2 * order
+    A = np.zeros((size, size))
+    for k in range(0, size, 2):
         A[k:k + 2, k:k + 2] = [[0.0, 1.0], [-w * w, -2.0 * damping * w]]
         if k:
             A[k + 1, k - 1] = 2.0 * damping * w
-    BB = np.zeros((n, n))
+    BB = np.zeros((size, size))
     BB[1, 1] = 1.0
-    P = np.linalg.solve(np.kron(np.eye(n), A) + np.kron(A, np.eye(n)), -BB.ravel()).reshape(n, n)
-    C = np.zeros(n)
+    P = np.linalg.solve(np.kron(np.eye(size), A) + np.kron(A, np.eye(size)), -BB.ravel()).reshape(size, size)
+    C = np.zeros(size)
     C[-1] = 1.0 / w
     P = 0.5 * (P + P.T) / (C @ P @ C)
-    Phi, _ = zoh(A, np.zeros((n, 1)), dt)
-    return Phi, P - Phi @ P @ Phi.T, C
+    Phi, _ = zoh(A, np.zeros((size, 1)), dt)
+    Q = P - Phi @ P @ Phi.T
+    lam, V = np.linalg.eigh(Q)
+    if lam[0] < 0.0:
+        Q = (V * np.maximum(lam, 0.0)) @ V.T
+    return Phi, Q, C
 
 
 class BiasKF:
