@@ -664,15 +664,25 @@ def estimators(stats) -> list[str]:
     return [e for e in order if any(k[1] == e for k in stats)]
 
 
+def best_peer(stats, sc) -> dict:
+    """scenario -> the best peer's RMS norm."""
+    return {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
+
+
+def ratios(stats, sc, best: str) -> tuple[dict, dict]:
+    """(scenario -> best's RMS norm / the oracle's, scenario -> best's / the best peer's)."""
+    peer = best_peer(stats, sc)
+    return ({s: stats[(s, best)]["norm"] / stats[(s, "oracle")]["norm"] for s in sc},
+            {s: stats[(s, best)]["norm"] / peer[s] for s in sc})
+
+
 def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
     """The issue's targets: (target, met, numbers)."""
     sc = raw["scenarios"]
-    peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
     rows = []
-    r_or = {s: stats[(s, best)]["norm"] / stats[(s, "oracle")]["norm"] for s in sc}
+    r_or, r_pe = ratios(stats, sc, best)
     rows.append((f"{best} RMS norm ≤ oracle on every scenario", all(v <= 1.0 for v in r_or.values()),
                  ", ".join(f"{s} {v:.2f}" for s, v in r_or.items())))
-    r_pe = {s: stats[(s, best)]["norm"] / peer_best[s] for s in sc}
     r_sd = {s: stats[(s, best)]["sd_norm"] / min(stats[(s, p)]["sd_norm"] for p in PEERS) for s in sc}
     rows.append((f"{best} ≤ 0.9 × best peer on every scenario", all(v <= 0.9 for v in r_pe.values()),
                  ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items()) + "; the error about its mean against the "
@@ -720,7 +730,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     sc, ests = raw["scenarios"], estimators(stats)
     ests_all = {k[1] for k in stats}
     n = len(raw["seeds"])
-    peer_best = {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
+    peer_best = best_peer(stats, sc)
     L = ["# Attitude estimators over nine motions (issue 12)", "",
          f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
          f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
@@ -768,8 +778,8 @@ def report(raw: dict, best: str = "bias_kf") -> str:
             if stats[(s, "floor")]["sd_norm"] > 1e-9 else "–" for s in sc) + " |")
     L += ["", "## Targets", "", "| target | met | measured |", "|---|---|---|"]
     L += [f"| {t} | {'yes' if ok else '**no**'} | {msg} |" for t, ok, msg in targets(raw, stats, best)]
-    over = [s for s in sc if stats[(s, best)]["norm"] > stats[(s, "oracle")]["norm"]]
-    peer_over = [s for s in sc if stats[(s, best)]["norm"] > 0.9 * peer_best[s]]
+    r_or, r_pe = ratios(stats, sc, best)
+    over, peer_over = [s for s in sc if r_or[s] > 1.0], [s for s in sc if r_pe[s] > 0.9]
     L += ["", "How the targets come out (measured in this study or in gyroalign_components/fuzzy_ekf/README.md):",
           "- the oracle is the plain fixed-Q/R bias filter (no shaping state; fk_error, bias_instability and arw "
           "searched, the rest at the defaults) "
