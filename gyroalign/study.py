@@ -134,8 +134,8 @@ def window(r) -> np.ndarray:
 
 def floor_of(r):
     """(RMS, NaN, SD) per axis (°) of the LTI fusion floor (fusion_bound.floor) of record r's FK attitude and
-    compensated rates over the scored window: no filter of those two signals, linear and time-invariant,
-    gets below it."""
+    compensated rates over the scored window: an estimate of the least error of a linear time-invariant
+    filter of those two signals."""
     keep = window(r)
     rms, sd = fusion_bound.floor(*(vec(r, n)[keep] for n in (scoring.TRUTH, "platform.att_fk", "platform.rate_true",
                                                               "compensator.rate_comp")), DT, wrap=wrap_angle)
@@ -353,8 +353,11 @@ DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_
             "scale_error": [0.03, 0.01, 0.03]}  # last round's BEST_KF: the lead from the FK's own samples
 COMPLIANCE_KF = {**DELAY_KF, "fk_delay": [0.0] * 3, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
                  "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}  # last round's, on COMPLIANCE_FK
-SHAPED_KF = {**experiments.BEST_KF, "fk_colour_order": 1, "fk_colour_damping": [0.15] * 3,
-             "scale_error": [0.01, 0.0, 0.0]}  # last round's BEST_KF: one resonator per axis
+SHAPED_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3, "fk_error": [0.01 * DEG] * 3,
+             "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3, "scale_error": [0.01, 0.0, 0.0],
+             "fk_error_rate": [0.0] * 3, "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
+             "fk_colour_order": 1, "fk_colour_frequency": [6.0] * 3,
+             "fk_colour_damping": [0.15] * 3}  # last round's BEST_KF: one resonator per axis
 RAW_FK, PLAY_FK = {}, {"fk_backlash": experiments.BEST_PLATFORM["fk_backlash"]}  # Platform parameters
 COMPLIANCE_FK = {**PLAY_FK, "fk_compliance": experiments.BEST_PLATFORM["fk_compliance"]}
 ONLINE = {"static_mode": "online"}  # Compensator parameters: static compensation online, the low pass on
@@ -664,9 +667,9 @@ def estimators(stats) -> list[str]:
     return [e for e in order if any(k[1] == e for k in stats)]
 
 
-def best_peer(stats, sc) -> dict:
-    """scenario -> the best peer's RMS norm."""
-    return {s: min(stats[(s, p)]["norm"] for p in PEERS) for s in sc}
+def best_peer(stats, sc, key: str = "norm") -> dict:
+    """scenario -> the best peer's RMS norm (``key`` "sd_norm": its SD norm)."""
+    return {s: min(stats[(s, p)][key] for p in PEERS) for s in sc}
 
 
 def ratios(stats, sc, best: str) -> tuple[dict, dict]:
@@ -683,7 +686,8 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
     r_or, r_pe = ratios(stats, sc, best)
     rows.append((f"{best} RMS norm ≤ oracle on every scenario", all(v <= 1.0 for v in r_or.values()),
                  ", ".join(f"{s} {v:.2f}" for s, v in r_or.items())))
-    r_sd = {s: stats[(s, best)]["sd_norm"] / min(stats[(s, p)]["sd_norm"] for p in PEERS) for s in sc}
+    peer_sd = best_peer(stats, sc, "sd_norm")
+    r_sd = {s: stats[(s, best)]["sd_norm"] / peer_sd[s] for s in sc}
     rows.append((f"{best} ≤ 0.9 × best peer on every scenario", all(v <= 0.9 for v in r_pe.values()),
                  ", ".join(f"{s} {v:.2f}" for s, v in r_pe.items()) + "; the error about its mean against the "
                  "best peer's: " + ", ".join(f"{s} {v:.2f}" for s, v in r_sd.items())))
@@ -728,9 +732,8 @@ def targets(raw, stats, best: str) -> list[tuple[str, bool, str]]:
 def report(raw: dict, best: str = "bias_kf") -> str:
     stats = summary(raw)
     sc, ests = raw["scenarios"], estimators(stats)
-    ests_all = {k[1] for k in stats}
     n = len(raw["seeds"])
-    peer_best = best_peer(stats, sc)
+    peer_best, peer_sd = best_peer(stats, sc), best_peer(stats, sc, "sd_norm")
     L = ["# Attitude estimators over nine motions (issue 12)", "",
          f"`python -m gyroalign.study`: {n} evaluation seed pairs (gyro, platform) = {tuple(raw['seeds'][0])} … "
          f"{tuple(raw['seeds'][-1])} per scenario ({STOP:.0f} s, 10 ms). Per scenario and pair two co-simulations "
@@ -757,10 +760,10 @@ def report(raw: dict, best: str = "bias_kf") -> str:
          "then evaluated like the rest.", "",
          "## RMS norm (°) and ratios", "",
          "| estimator | " + " | ".join(sc) + " |", "|---|" + "---:|" * len(sc)]
-    floor = ("floor" in ests_all) and [("floor", FLOOR_LABEL)] or []
+    floor = [("floor", FLOOR_LABEL)] if any(k[1] == "floor" for k in stats) else []  # none in an older cache
     for e, label in [(e, LABELS[e]) for e in ests] + floor:
         L.append(f"| {label} | " + " | ".join(f"{stats[(s, e)]['norm']:.4f}" for s in sc) + " |")
-    for ref, name in (("oracle", "oracle"), (None, "best peer")) + (("floor", "floor"),) * bool(floor):
+    for ref, name in [("oracle", "oracle"), (None, "best peer")] + ([("floor", "floor")] if floor else []):
         L.append(f"| **{best} / {name}** | " + " | ".join(
             f"{stats[(s, best)]['norm'] / (stats[(s, ref)]['norm'] if ref else peer_best[s]):.2f}" for s in sc) + " |")
     L += ["", "## The error about its mean: SD norm (°)", "",
@@ -771,7 +774,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     for e, label in [(e, LABELS[e]) for e in ests] + floor:
         L.append(f"| {label} | " + " | ".join(f"{stats[(s, e)]['sd_norm']:.4f}" for s in sc) + " |")
     L.append(f"| **{best} / best peer** | " + " | ".join(
-        f"{stats[(s, best)]['sd_norm'] / min(stats[(s, p)]['sd_norm'] for p in PEERS):.2f}" for s in sc) + " |")
+        f"{stats[(s, best)]['sd_norm'] / peer_sd[s]:.2f}" for s in sc) + " |")
     if floor:  # at rest the floor's SD is FK's, rounding: no ratio
         L.append(f"| **{best} / floor** | " + " | ".join(
             f"{stats[(s, best)]['sd_norm'] / stats[(s, 'floor')]['sd_norm']:.2f}"
@@ -795,7 +798,7 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "their plain models (one gain, or one time constant, per axis) cannot single out the ringing's band. "
           + (f"Above 0.9 × the best peer: {', '.join(peer_over)}." if peer_over else
              "bias_kf is within 0.9 × the best peer on every scenario."),
-          *([floor_note(stats, sc, best, peer_best, peer_over)] if floor and set(sc) - {"rest"} else []),
+          *([floor_note(stats, sc, best, peer_over)] if floor and set(sc) - {"rest"} else []),
           "- FK at rest (met): the FK is constant there (its error's SD about its mean is 2e-16 rad on the tuning "
           "pairs), so bias_kf's R at rest is measured as fk_error_rest's minimum (fk_rest_error): the estimate is "
           "FK to rounding, RMS / RMS_FK within 1e-9 of 1.",
@@ -831,10 +834,12 @@ def report(raw: dict, best: str = "bias_kf") -> str:
 FLOOR_LABEL = "floor: any LTI fusion of the FK and the gyro, causal or not (gyroalign/fusion_bound.py)"
 
 
-def floor_note(stats, sc, best: str, peer_best: dict, peer_over: list) -> str:
+def floor_note(stats, sc, best: str, peer_over: list) -> str:
     """The report's line on the LTI fusion floor: where bias_kf, the best peer and 0.9 × the best peer stand."""
+    peers_of = {k: best_peer(stats, sc, k) for k in ("norm", "sd_norm")}
+
     def peer(s, k):
-        return peer_best[s] if k == "norm" else min(stats[(s, p)][k] for p in PEERS)
+        return peers_of[k][s]
 
     def ratio(f, k):  # (min–max over the scenarios in motion) of f(s, k) / the floor's
         v = [f(s, k) / stats[(s, "floor")][k] for s in sc if s != "rest"]
