@@ -62,11 +62,24 @@ BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL
 # frequencies (a machine's reversal test and frequency sweep give them; benchmarks/fk_compensation.py)
 BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY),
                  "fk_mode": list(MODE_FREQUENCY)}
+SLIDER = 3  # the slowest transmission, slider s1's (TRANSMISSION_FREQUENCY[3], 3 Hz): yaw rings it
+
+
+def ring_lines(gain, axis: int = 2, joint: int = SLIDER, damping: float = 0.02) -> dict:
+    """bias_kf's ringing lines (fk_ring_*) of the transmission ``joint``'s mode (its frequency, the platform's
+    default damping: a machine's frequency sweep gives both) on each attitude axis, driven by the motion about
+    body axis ``axis``, with the SD per unit rate ``gain`` per attitude axis (s; 0: no line there)."""
+    f = TRANSMISSION_FREQUENCY[joint]
+    return {"fk_ring_frequency": [[f if g > 0.0 and j == axis else 0.0 for j in range(3)] for g in gain],
+            "fk_ring_damping": [[damping] * 3] * 3,
+            "fk_ring_gain": [[float(g) if j == axis else 0.0 for j in range(3)] for g in gain]}
+
+
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
            "fk_error": [0.01 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3,
            "scale_error": [0.0] * 3, "fk_error_rate": [0.0] * 3,
            "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_order": 2, "fk_colour_frequency": [6.0] * 3,
-           "fk_colour_damping": [0.25, 0.4, 0.4]}
+           "fk_colour_damping": [0.25, 0.4, 0.4], **ring_lines([6e-4, 0.0, 6e-4])}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.02 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {

@@ -307,6 +307,7 @@ KF_GRIDS = {"fk_colour_damping": [0.1, 0.15, 0.25, 0.4, 0.6], "fk_colour_frequen
             "fk_colour": [x * DEG for x in (0.02, 0.035, 0.05, 0.07, 0.1, 0.15, 0.2)],
             "fk_error": [x * DEG for x in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05)],
             "scale_error": [0.0, 0.005, 0.01, 0.02], "fk_error_rate": [0.0, 0.002, 0.004, 0.008, 0.016]}
+RING_GRID = [0.0, 2e-4, 4e-4, 6e-4, 1e-3, 1.5e-3]  # s: the ringing lines' gain per attitude axis (0: none)
 ADAPT_GRIDS = {"fk_error": [x * DEG for x in (0.02, 0.05, 0.1)], "adapt_time": [2.0, 10.0, 30.0]}
 PEER_GRIDS = {
     "complementary": {"tau": [0.05, 0.1, 0.2, 0.5, 1.0]},
@@ -469,14 +470,26 @@ def bias_prior(keys, bases) -> list[float]:
     return [float(np.sqrt(np.mean(np.square(true))))] * 3
 
 
-def tune(workers: int = 2) -> dict:
+def ring_search(kf_cost, weight, kf: dict) -> dict:
+    """``kf`` with the gains of its ringing lines (experiments.ring_lines: the yaw-driven mode of slider s1,
+    per attitude axis) searched over RING_GRID on the tuning cases, the rest of ``kf`` fixed; the cost and the
+    bound as bias_kf's in tune."""
+    fixed = {k: v for k, v in kf.items() if not k.startswith("fk_ring")}
+    start = [row[2] for row in kf.get("fk_ring_gain", [[0.0] * 3] * 3)]
+    gain = coordinate_search(lambda v: kf_cost(fixed)(experiments.ring_lines(v["gain"])), {"gain": start},
+                             {"gain": RING_GRID}, bound=1.0 + EQUAL, weight=weight)["gain"]
+    return {**fixed, **experiments.ring_lines(gain)}
+
+
+def tune(workers: int = 2, lines_only: bool = False) -> dict:
     """The frozen tunings from TUNE_SEEDS over every scenario (printed; frozen in experiments.py and
     peers.TUNED): cost per axis Σ RMS/‖RMS_0‖ over the scenarios and tuning pairs, RMS_0 the bias filter's
     with the search's start (experiments.BEST_KF as frozen before), so that every case weighs by its
     relative change (not by 1/RMS_FK, which weighs the motions whose FK is worst least); bias_kf's values
     only among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
-    one search per fk_colour_order of KF_ORDERS (the order of least total cost kept), its fk_error_rest
-    (fk_rest_error) and bias_sigma0 (bias_prior) measured, not searched."""
+    one search per fk_colour_order of KF_ORDERS (the order of least total cost kept), then its ringing lines'
+    gains (ring_search), its fk_error_rest (fk_rest_error) and bias_sigma0 (bias_prior) measured, not
+    searched. ``lines_only``: the ringing lines' search alone, from experiments.BEST_KF."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -497,6 +510,10 @@ def tune(workers: int = 2) -> dict:
         start = {k: experiments.BEST_KF[k] for k in KF_GRIDS}
         frozen = {**rest, "fk_colour_order": experiments.BEST_KF.get("fk_colour_order", 1)}
         weight = fk / np.linalg.norm(kf_cost(frozen)(start) * fk, axis=1)[:, None]  # cost·weight = RMS/‖RMS_0‖
+        if lines_only:
+            out = {"bias_kf": ring_search(kf_cost, weight, experiments.BEST_KF)}
+            print(f"bias_kf: {out['bias_kf']!r}", flush=True)
+            return out
         found = []
         for order in KF_ORDERS:
             fixed = {**rest, "fk_colour_order": order}
@@ -504,7 +521,7 @@ def tune(workers: int = 2) -> dict:
                                   weight=weight)  # the target: never worse than FK
             found.append((float(np.sum(kf_cost(fixed)(v) * weight)), {**fixed, **v}))
             print(f"bias_kf, fk_colour_order {order}: cost {found[-1][0]:.3f}", flush=True)
-        out = {"bias_kf": min(found, key=lambda c: c[0])[1]}
+        out = {"bias_kf": ring_search(kf_cost, weight, min(found, key=lambda c: c[0])[1])}
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
         print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {[f'{v:.6f}' for v in worst]}",
               flush=True)
@@ -908,6 +925,8 @@ def figure(raw: dict, best: str = "bias_kf") -> bytes:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tune", action="store_true", help="print the frozen tunings from the tuning seed pairs")
+    ap.add_argument("--tune-lines", action="store_true", help="print bias_kf's ringing lines' gains searched "
+                    "on the tuning seed pairs, the rest as frozen")
     ap.add_argument("--ablation", action="store_true", help="print the steps from earlier rounds' best chains to "
                     "this one on the tuning seed pairs")
     ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
@@ -922,8 +941,8 @@ def main(argv=None) -> int:
     if args.ablation:
         print(ablation(args.workers))
         return 0
-    if args.tune:
-        tuned = tune(args.workers)
+    if args.tune or args.tune_lines:
+        tuned = tune(args.workers, lines_only=args.tune_lines)
         WORK.mkdir(parents=True, exist_ok=True)
         atomic_write(WORK / "tuned.json", json.dumps(tuned, indent=1))
         return 0

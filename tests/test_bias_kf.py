@@ -160,6 +160,40 @@ def test_shaping_state_rings_at_each_axis_own_frequency():
     assert abs(rms["no y"][1] / rms["plain"][1] - 1) < 0.1
 
 
+def test_ringing_line_takes_out_the_tone_its_axis_drives():
+    """A lightly damped transmission mode that yaw motion rings (FK error on roll and yaw at 3 Hz, its
+    amplitude in proportion to the yaw rate, as a slider's under yaw): the ringing lines (driven by the z
+    rate) take out a third of it and more (the line's SD follows the low-passed rate, the tone's amplitude
+    the rate itself), and leave pitch, which does not ring, within 0.1 %; on a motion without yaw the same
+    lines get no noise (their driving rate's mean square less its ARW part is 0 on a noise-free gyro), and
+    the filter is the plain one."""
+    T, n = 0.01, 6000
+    rng = np.random.default_rng(7)
+    t = np.arange(n) * T
+    lines = {"fk_ring_frequency": [[0.0, 0.0, 3.0], [0.0] * 3, [0.0, 0.0, 3.0]],
+             "fk_ring_damping": [[0.02] * 3] * 3, "fk_ring_gain": [[0.0, 0.0, 1.5e-3], [0.0] * 3, [0.0, 0.0, 1.5e-3]]}
+    w = np.column_stack([np.zeros(n), np.zeros(n), 0.3 * np.sin(2 * math.pi * t / 3.0)])
+    att = np.column_stack([np.zeros(n), np.zeros(n), np.cumsum(w[:, 2]) * T])
+    ring = 2e-3 * np.abs(w[:, 2:3]) * np.sin(2 * math.pi * 3.0 * t)[:, None] * [1.0, 0.0, 1.0]
+    u = np.column_stack([w + rng.normal(0.0, 0.05 * DEG / math.sqrt(T), (n, 3)),
+                         att + ring + rng.normal(0.0, 0.01 * DEG, (n, 3)), np.ones(n)])
+    rms = {}
+    for label, kw in (("plain", {}), ("lines", lines)):
+        f = FuzzyEKF(filter="bias_kf", fk_error=[0.01 * DEG] * 3, **kw)
+        est = np.array([f.step(k * T, T, u[k])[EST] for k in range(n)])
+        rms[label] = np.sqrt(np.mean((est - att)[1000:] ** 2, axis=0)) / DEG
+    print({k: np.round(v, 4) for k, v in rms.items()})
+    assert f.kf.n_c == 4
+    assert np.all(rms["lines"][[0, 2]] < 0.65 * rms["plain"][[0, 2]])
+    assert abs(rms["lines"][1] / rms["plain"][1] - 1) < 1e-3
+    pitch = np.column_stack([np.zeros(n), 0.3 * np.sin(2 * math.pi * t / 3.0), np.zeros(n)])
+    plain, lined = FuzzyEKF(filter="bias_kf", arw=[0.0] * 3), FuzzyEKF(filter="bias_kf", arw=[0.0] * 3, **lines)
+    for k in range(n):
+        v = np.r_[pitch[k], 0.0, np.sum(pitch[:k + 1, 1]) * T, 0.0, 1.0]
+        np.testing.assert_allclose(lined.step(k * T, T, v), plain.step(k * T, T, v), rtol=0, atol=1e-15)
+    assert not lined.kf.P[6:].any()
+
+
 def test_shaping_state_is_off_at_rest():
     """At rest (zero rates: motion weight 0) the shaping state gets no noise, so the filter is the plain one:
     attitude and bias equal to rounding on a noisy FK."""
@@ -301,7 +335,9 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
 @pytest.mark.parametrize("bad", [{"filter": "kalman"}, {"fk_error": [0.0, 1e-3, 1e-3]}, {"arw": [-1.0, 0, 0]},
                                  {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": [-1.0, 4.5, 4.5]},
                                  {"fk_colour_frequency": [4.5, 0.2, 4.5]}, {"fk_colour_frequency": [4.5, 4.5, 50.0]},
-                                 {"fk_colour_frequency": 4.5},
+                                 {"fk_colour_frequency": 4.5}, {"fk_ring_frequency": [[0.2] * 3] * 3},
+                                 {"fk_ring_frequency": [3.0] * 3}, {"fk_ring_gain": [[-1e-3] * 3] * 3},
+                                 {"fk_ring_damping": [[0.0] * 3] * 3},
                                  {"fk_colour_damping": [0.15, 0.0, 0.15]}, {"fk_colour": [-1e-3] * 3},
                                  {"scale_error": [2.0] * 3}, {"fk_colour_order": 0}, {"fk_colour_order": 3},
                                  {"fk_lead": [0.5] * 3}, {"fk_error_rest": [0.0] * 3}, {"motion_threshold": 0.0},

@@ -3,14 +3,16 @@ optional resonant shaping state for the forward kinematics' coloured error (the 
 transmissions and the plate that the encoders do not see), with a model of the FK's motion-correlated
 error (its lead on the truth and its growth with the motion).
 
-State x = [a | b | c]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, on each
-axis i whose f_c,i = ω_c,i/2π > 0 the state of n = colour_order resonators in series (each axis at its own
-frequency and width): [r₁, ṙ₁] of r̈₁ + 2ζ_c ω_c ṙ₁ + ω_c² r₁ = w, then [r₂, ṙ₂] of r̈₂ + 2ζ_c ω_c ṙ₂ +
-ω_c² r₂ = 2ζ_c ω_c ṙ₁; input u = statically compensated rate; measurement z = FK attitude. One step, T = dt:
+State x = [a | b | c | l]: a = [φ θ ψ] (Z-Y-X), b = gyro biases [b_x b_y b_z], c = coloured FK error, on
+each axis i whose f_c,i = ω_c,i/2π > 0 the state of n = colour_order resonators in series (each axis at its
+own frequency and width): [r₁, ṙ₁] of r̈₁ + 2ζ_c ω_c ṙ₁ + ω_c² r₁ = w, then [r₂, ṙ₂] of r̈₂ + 2ζ_c ω_c ṙ₂ +
+ω_c² r₂ = 2ζ_c ω_c ṙ₁; l = ringing lines, for each (i, j) whose f_ij > 0 one resonator [r, ṙ] of width
+ζ_ij at f_ij on axis i driven by the motion about body axis j; input u = statically compensated rate;
+measurement z = FK attitude. One step, T = dt:
     ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u)
     F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, Φ_c]]
-    Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c)      N ARW, B bias instability, K RRW (the
-                                                                      gyro's), σ_sf rate-proportional noise
+    Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c,      N ARW, B bias instability, K RRW (the
+              g_ij²·m_j²·Q_ij)                                        gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
     h  = a⁻ + g·τ_l∘ȧ + ṙ_n/ω_c,  ȧ = E(a)ω                         the FK leads the truth by τ_l (the
                                                                       encoders sit before the transmissions' play)
@@ -28,6 +30,10 @@ and Q_c = P_c − Φ_c P_c Φ_cᵀ with P_c the stationary covariance of unit SD
 process keeps it. It has no power at zero frequency (the FK's slow error is the white R's), it peaks at
 f_c with the width ζ_c, its skirts fall as fⁿ below f_c, and w_m = m²/(m² + m_0²) (the motion weight of R
 below) switches it off at rest, where the FK does not ring; it starts at 0 at the rise.
+A ringing line is a lightly damped transmission mode the motion about one axis excites (a slider's, under
+yaw): the same band-pass error ṙ/ω of unit SD (Φ_ij, Q_ij of resonator(f_ij, ζ_ij)), in H on axis i, its
+SD g_ij·m_j in proportion to the motion about axis j (m_j² below), so it costs nothing on the motions
+that do not excite it.
 R = diag(σ_r² + (σ_fk² − σ_r²)·m²/(m² + m_0²) + (σ_ω∘m_i)²): the FK's white error, σ_r at rest (there FK
 is off by its geometry offset only, and any gyro weight adds angle random walk) and σ_fk in motion (the
 transmissions' and the plate's ringing the encoders do not see), growing on axis i by σ_ω,i per unit of
@@ -87,15 +93,20 @@ class BiasKF:
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency,
                  colour_damping, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
                  motion_threshold: float, motion_time: float, rate_var, lead_threshold: float = 0.0,
-                 fk_delay=(0.0, 0.0, 0.0), colour_order: int = 1):
+                 fk_delay=(0.0, 0.0, 0.0), colour_order: int = 1, ring_frequency=None, ring_damping=None,
+                 ring_gain=None):
         """Per-axis noises as arrays; colour_var σ_c², colour_frequency f_c (0: no shaping state on that axis)
         and colour_damping ζ_c per axis; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis;
         fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l;
-        fk_delay d per axis; colour_order resonators in series per shaped axis."""
+        fk_delay d per axis; colour_order resonators in series per shaped axis; ring_frequency f_ij,
+        ring_damping ζ_ij, ring_gain g_ij (3×3: axis i, driving axis j; f_ij = 0: no line; None: none)."""
         shaped = [(i, f, z, v) for i, (f, z, v) in enumerate(zip(colour_frequency, colour_damping, colour_var))
                   if f > 0.0]  # (axis, f_c, ζ_c, σ_c²) of the axes with a shaping state
         m = 2 * colour_order  # states per shaped axis
-        self.n_c = m * len(shaped)
+        lines = [] if ring_frequency is None else [
+            (i, j, f, ring_damping[i][j], ring_gain[i][j] ** 2) for i, row in enumerate(ring_frequency)
+            for j, f in enumerate(row) if f > 0.0]  # (axis, driving axis, f_ij, ζ_ij, g_ij²)
+        self.n_c = m * len(shaped) + 2 * len(lines)
         n = 6 + self.n_c
         self.x = np.zeros(n)
         self.x[:3] = x0
@@ -112,6 +123,13 @@ class BiasKF:
             self.Phi_c[m * j:m * j + m, m * j:m * j + m] = Phi
             self.Q_c[m * j:m * j + m, m * j:m * j + m] = v * Qc
             self.H0[i, 6 + m * j:6 + m * j + m] = C
+        self.lines = []  # (first state, driving axis, g²·Q_ij) per line
+        for k, (i, j, f, z, g2) in enumerate(lines):
+            Phi, Qc, C = resonator(f, z, dt)
+            a = m * len(shaped) + 2 * k
+            self.Phi_c[a:a + 2, a:a + 2] = Phi
+            self.H0[i, 6 + a:8 + a] = C
+            self.lines.append((6 + a, j, g2 * Qc))
         self.F[6:, 6:] = self.Phi_c
         self.lead_T = np.asarray(fk_lead, dtype=float) / dt
         self.R0 = np.asarray(fk_var, dtype=float)
@@ -151,6 +169,8 @@ class BiasKF:
             x[6:] = self.Phi_c @ x[6:]
             m2 = self.motion()
             self.P[6:, 6:] += m2 / (m2 + self.m0_2) * self.Q_c
+            for a, j, gQ in self.lines:
+                self.P[a:a + 2, a:a + 2] += max(self.ms_i[j] - self.noise_ms_i[j], 0.0) * gQ
         return singular
 
     def motion(self) -> float:

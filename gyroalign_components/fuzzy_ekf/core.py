@@ -93,6 +93,16 @@ class FuzzyEKF(Core):
         Port("fk_colour_order", "parameter", "bias filters: resonators in series in the FK shaping state, 1 or 2 "
              "(with two the band-pass skirts fall as f^2 instead of f; a third's Q is singular in double precision)",
              type="Integer", unit="", start=1, min=1, max=2),
+        Port("fk_ring_frequency", "parameter", "bias filters: frequency of the ringing line on attitude axis i (row: "
+             "roll, pitch, yaw) driven by the motion about body axis j (column: x, y, z), a lightly damped "
+             "transmission mode (0: none, else 0.5-45 Hz)", unit="Hz", shape=(3, 3), start=((0.0,) * 3,) * 3,
+             min=0.0, max=45.0),
+        Port("fk_ring_damping", "parameter", "bias filters: damping ratio of each ringing line (rows and columns "
+             "as fk_ring_frequency)", shape=(3, 3), start=((0.02,) * 3,) * 3, min=0.001, max=10.0),
+        Port("fk_ring_gain", "parameter", "bias filters: SD of each ringing line per unit of the body rate about "
+             "its driving axis (rows and columns as fk_ring_frequency): the line's SD is gain·m_j, m_j^2 = "
+             "rate_j^2 low-passed over motion_time less its ARW part", unit="s", shape=(3, 3),
+             start=((0.0,) * 3,) * 3, min=0.0, max=1.0),
         Port("scale_error", "parameter", "bias filters: gyro scale-factor and misalignment uncertainty (1 sigma), "
              "process noise (scale_error·rate·dt)^2", start=(0.0,) * 3, min=0.0, max=1.0, **V3),
         Port("fk_lead", "parameter", "bias filters: time by which the FK attitude leads the true one "
@@ -142,6 +152,9 @@ class FuzzyEKF(Core):
         f_c = p["fk_colour_frequency"]
         self.require("fk_colour_frequency", bool(np.all((f_c == 0.0) | (f_c >= 0.5))),
                      "each must be 0 (no shaping state on that axis) or >= 0.5 Hz")
+        f_r = p["fk_ring_frequency"]
+        self.require("fk_ring_frequency", bool(np.all((f_r == 0.0) | (f_r >= 0.5))),
+                     "each must be 0 (no ringing line there) or >= 0.5 Hz")
         # ranges of single values: the ports' min/max (checked by Core)
         self._q = [float(v) for v in p["Q"]]
         self._r = [float(v) for v in p["R"]]
@@ -177,7 +190,8 @@ class FuzzyEKF(Core):
                       p["fk_colour"] ** 2, p["fk_colour_frequency"], p["fk_colour_damping"], p["scale_error"],
                       p["adapt_time"] if p["filter"] == "adaptive_bias_kf" else None, dt, self._cos_min,
                       p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
-                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"], p["fk_colour_order"])
+                      p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"], p["fk_colour_order"],
+                      p["fk_ring_frequency"], p["fk_ring_damping"], p["fk_ring_gain"])
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
