@@ -21,9 +21,13 @@ DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
     "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF, no shaping state)":
-        {**study.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3},
+        {**study.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3, **study.NO_LINES},
     "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": [0.0] * 3},
-    "one resonator (the last round's BEST_KF, study.SHAPED_KF)": study.SHAPED_KF,
+    "one resonator (the BEST_KF of two rounds ago, study.SHAPED_KF)": study.SHAPED_KF,
+    "no ringing lines (the last round's BEST_KF, study.SERIES_KF)": study.SERIES_KF,
+    "ringing lines' gains × 2": experiments.ring_lines([2 * row[2] for row in experiments.BEST_KF["fk_ring_gain"]]),
+    "ringing lines on pitch too (gain 6e-4 s)": experiments.ring_lines([6e-4] * 3),
+    "ringing lines twice as wide (damping 0.04)": {"fk_ring_damping": [[0.04] * 3] * 3},
     "one resonator, BEST_KF's widths (fk_colour_order 1)": {"fk_colour_order": 1},
     "shaping state at 4.5 Hz": {"fk_colour_frequency": [4.5] * 3},
     "shaping state twice as wide (fk_colour_damping × 2)":

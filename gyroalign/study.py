@@ -354,11 +354,14 @@ DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_
             "scale_error": [0.03, 0.01, 0.03]}  # last round's BEST_KF: the lead from the FK's own samples
 COMPLIANCE_KF = {**DELAY_KF, "fk_delay": [0.0] * 3, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
                  "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}  # last round's, on COMPLIANCE_FK
+NO_LINES = experiments.ring_lines([0.0] * 3)  # no ringing lines (a variant of BEST_KF without them)
 SHAPED_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3, "fk_error": [0.01 * DEG] * 3,
              "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3, "scale_error": [0.01, 0.0, 0.0],
              "fk_error_rate": [0.0] * 3, "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
              "fk_colour_order": 1, "fk_colour_frequency": [6.0] * 3,
-             "fk_colour_damping": [0.15] * 3}  # last round's BEST_KF: one resonator per axis
+             "fk_colour_damping": [0.15] * 3, **NO_LINES}  # the BEST_KF of two rounds ago: one resonator per axis
+SERIES_KF = {**SHAPED_KF, "scale_error": [0.0] * 3, "fk_colour_order": 2,
+             "fk_colour_damping": [0.25, 0.4, 0.4]}  # last round's BEST_KF: two resonators in series, no lines
 RAW_FK, PLAY_FK = {}, {"fk_backlash": experiments.BEST_PLATFORM["fk_backlash"]}  # Platform parameters
 COMPLIANCE_FK = {**PLAY_FK, "fk_compliance": experiments.BEST_PLATFORM["fk_compliance"]}
 ONLINE = {"static_mode": "online"}  # Compensator parameters: static compensation online, the low pass on
@@ -388,12 +391,14 @@ ABLATION = (
      ALIGNED, experiments.BEST_PLATFORM, COMPLIANCE_KF),
     ("+ no low pass on the rates (BEST_COMPENSATOR), same filter", experiments.BEST_COMPENSATOR,
      experiments.BEST_PLATFORM, COMPLIANCE_KF),
-    ("+ the resonant shaping state, retuned (SHAPED_KF, the last round's BEST_KF)", experiments.BEST_COMPENSATOR,
-     experiments.BEST_PLATFORM, SHAPED_KF),
+    ("+ the resonant shaping state, retuned (SHAPED_KF, the BEST_KF of two rounds ago)",
+     experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM, SHAPED_KF),
     ("+ two resonators in series (fk_colour_order 2), same values", experiments.BEST_COMPENSATOR,
      experiments.BEST_PLATFORM, {**SHAPED_KF, "fk_colour_order": 2}),
-    ("+ retuned, the width per axis: BEST_KF", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
-     experiments.BEST_KF),
+    ("+ retuned, the width per axis (SERIES_KF, the last round's BEST_KF)", experiments.BEST_COMPENSATOR,
+     experiments.BEST_PLATFORM, SERIES_KF),
+    ("+ the ringing lines: slider s1's 3 Hz mode on roll and yaw, driven by yaw (BEST_KF)",
+     experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM, experiments.BEST_KF),
     ("BEST_KF without the shaping state", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
      {**experiments.BEST_KF, "fk_colour_frequency": [0.0] * 3}),
     ("BEST_KF with the low pass on the rates", ALIGNED, experiments.BEST_PLATFORM, experiments.BEST_KF),

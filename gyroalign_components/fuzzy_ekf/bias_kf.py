@@ -9,7 +9,7 @@ own frequency and width): [r₁, ṙ₁] of r̈₁ + 2ζ_c ω_c ṙ₁ + ω_c² 
 ω_c² r₂ = 2ζ_c ω_c ṙ₁; l = ringing lines, for each (i, j) whose f_ij > 0 one resonator [r, ṙ] of width
 ζ_ij at f_ij on axis i driven by the motion about body axis j; input u = statically compensated rate;
 measurement z = FK attitude. One step, T = dt:
-    ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u)
+    ω  = u − b,  a⁻ = a + T·E(a)ω,  b⁻ = b,  c⁻ = Φ_c·c               x⁻ = f(x, u) (c and l: Φ_c block-diagonal)
     F  = ∂f/∂x = [[I + T·∂(E(a)ω)/∂a, −T·E(a), 0], [0, I, 0], [0, 0, Φ_c]]
     Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c,      N ARW, B bias instability, K RRW (the
               g_ij²·m_j²·Q_ij)                                        gyro's), σ_sf rate-proportional noise
