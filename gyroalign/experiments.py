@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from gyroalign_components.platform.core import BACKLASH, MODE_FREQUENCY, TRANSMISSION_FREQUENCY
 
-from . import alignment, calibration
+from . import alignment, calibration, system
 
 
 @dataclass(frozen=True)
@@ -65,11 +65,11 @@ BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSI
 SLIDER = 3  # the slowest transmission, slider s1's (TRANSMISSION_FREQUENCY[3], 3 Hz): yaw rings it
 
 
-def ring_lines(gain, axis: int = 2, joint: int = SLIDER, damping: float = 0.02) -> dict:
-    """bias_kf's ringing lines (fk_ring_*) of the transmission ``joint``'s mode (its frequency, the platform's
-    default damping: a machine's frequency sweep gives both) on each attitude axis, driven by the motion about
-    body axis ``axis``, with the SD per unit rate ``gain`` per attitude axis (s; 0: no line there)."""
-    f = TRANSMISSION_FREQUENCY[joint]
+def ring_lines(gain, axis: int = 2, joint: int = SLIDER) -> dict:
+    """bias_kf's ringing lines (fk_ring_*) of the transmission ``joint``'s mode (the platform's default
+    frequency and damping: a machine's frequency sweep gives both) on each attitude axis, driven by the motion
+    about body axis ``axis``, with the SD per unit rate ``gain`` per attitude axis (s; 0: no line there)."""
+    f, damping = TRANSMISSION_FREQUENCY[joint], system.port("platform", "transmission_damping").start[joint]
     return {"fk_ring_frequency": [[f if g > 0.0 and j == axis else 0.0 for j in range(3)] for g in gain],
             "fk_ring_damping": [[damping] * 3] * 3,
             "fk_ring_gain": [[float(g) if j == axis else 0.0 for j in range(3)] for g in gain]}

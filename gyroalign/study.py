@@ -354,7 +354,8 @@ DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_
             "scale_error": [0.03, 0.01, 0.03]}  # last round's BEST_KF: the lead from the FK's own samples
 COMPLIANCE_KF = {**DELAY_KF, "fk_delay": [0.0] * 3, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
                  "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}  # last round's, on COMPLIANCE_FK
-NO_LINES = experiments.ring_lines([0.0] * 3)  # no ringing lines (a variant of BEST_KF without them)
+NO_LINES = experiments.ring_lines([0.0] * 3)  # no ringing lines: a variant merged on BEST_KF (kf_variants) drops them
+LINE_AXES = " and ".join(n for n, row in zip(("roll", "pitch", "yaw"), experiments.BEST_KF["fk_ring_gain"]) if row[2])
 SHAPED_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3, "fk_error": [0.01 * DEG] * 3,
              "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3, "scale_error": [0.01, 0.0, 0.0],
              "fk_error_rate": [0.0] * 3, "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
@@ -397,7 +398,7 @@ ABLATION = (
      experiments.BEST_PLATFORM, {**SHAPED_KF, "fk_colour_order": 2}),
     ("+ retuned, the width per axis (SERIES_KF, the last round's BEST_KF)", experiments.BEST_COMPENSATOR,
      experiments.BEST_PLATFORM, SERIES_KF),
-    ("+ the ringing lines: slider s1's 3 Hz mode on roll and yaw, driven by yaw (BEST_KF)",
+    (f"+ the ringing lines: slider s1's 3 Hz mode on {LINE_AXES}, driven by yaw (BEST_KF)",
      experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM, experiments.BEST_KF),
     ("BEST_KF without the shaping state", experiments.BEST_COMPENSATOR, experiments.BEST_PLATFORM,
      {**experiments.BEST_KF, "fk_colour_frequency": [0.0] * 3}),
@@ -476,9 +477,9 @@ def bias_prior(keys, bases) -> list[float]:
 
 
 def ring_search(kf_cost, weight, kf: dict) -> dict:
-    """``kf`` with the gains of its ringing lines (experiments.ring_lines: the yaw-driven mode of slider s1,
-    per attitude axis) searched over RING_GRID on the tuning cases, the rest of ``kf`` fixed; the cost and the
-    bound as bias_kf's in tune."""
+    """``kf`` with its ringing lines made anew by experiments.ring_lines (slider s1's mode driven by yaw, the
+    platform's damping; any other fk_ring_* of ``kf`` is dropped), their gain per attitude axis searched over
+    RING_GRID on the tuning cases, the rest of ``kf`` fixed; the cost and the bound as bias_kf's in tune."""
     fixed = {k: v for k, v in kf.items() if not k.startswith("fk_ring")}
     start = [row[2] for row in kf.get("fk_ring_gain", [[0.0] * 3] * 3)]
     gain = coordinate_search(lambda v: kf_cost(fixed)(experiments.ring_lines(v["gain"])), {"gain": start},
@@ -494,7 +495,8 @@ def tune(workers: int = 2, lines_only: bool = False) -> dict:
     only among those with RMS ≤ RMS_FK on every tuning case of the axis (the target: never worse than FK),
     one search per fk_colour_order of KF_ORDERS (the order of least total cost kept), then its ringing lines'
     gains (ring_search), its fk_error_rest (fk_rest_error) and bias_sigma0 (bias_prior) measured, not
-    searched. ``lines_only``: the ringing lines' search alone, from experiments.BEST_KF."""
+    searched; the ringing lines as frozen (experiments.BEST_KF) in the cost's RMS_0 and the searches before
+    theirs. ``lines_only``: the ringing lines' search alone, from experiments.BEST_KF (to tuned_lines.json)."""
     import multiprocessing
 
     keys = [(s, seeds) for s in SCENARIOS for seeds in TUNE_SEEDS]
@@ -513,23 +515,25 @@ def tune(workers: int = 2, lines_only: bool = False) -> dict:
                                                                       if s == "rest"]),
                 "bias_sigma0": bias_prior(keys, _BASES)}
         start = {k: experiments.BEST_KF[k] for k in KF_GRIDS}
-        frozen = {**rest, "fk_colour_order": experiments.BEST_KF.get("fk_colour_order", 1)}
+        lines = {k: v for k, v in experiments.BEST_KF.items() if k.startswith("fk_ring")}  # as frozen, searched last
+        frozen = {**rest, "fk_colour_order": experiments.BEST_KF.get("fk_colour_order", 1), **lines}
         weight = fk / np.linalg.norm(kf_cost(frozen)(start) * fk, axis=1)[:, None]  # cost·weight = RMS/‖RMS_0‖
         if lines_only:
-            out = {"bias_kf": ring_search(kf_cost, weight, experiments.BEST_KF)}
-            print(f"bias_kf: {out['bias_kf']!r}", flush=True)
-            return out
-        found = []
-        for order in KF_ORDERS:
-            fixed = {**rest, "fk_colour_order": order}
-            v = coordinate_search(kf_cost(fixed), start, KF_GRIDS, passes=2, bound=1.0 + EQUAL,
-                                  weight=weight)  # the target: never worse than FK
-            found.append((float(np.sum(kf_cost(fixed)(v) * weight)), {**fixed, **v}))
-            print(f"bias_kf, fk_colour_order {order}: cost {found[-1][0]:.3f}", flush=True)
-        out = {"bias_kf": ring_search(kf_cost, weight, min(found, key=lambda c: c[0])[1])}
+            out = {"bias_kf": ring_search(kf_cost, weight, {**experiments.BEST_KF, **rest})}
+        else:
+            found = []
+            for order in KF_ORDERS:
+                fixed = {**rest, "fk_colour_order": order, **lines}
+                v = coordinate_search(kf_cost(fixed), start, KF_GRIDS, passes=2, bound=1.0 + EQUAL,
+                                      weight=weight)  # the target: never worse than FK
+                found.append((float(np.sum(kf_cost(fixed)(v) * weight)), {**fixed, **v}))
+                print(f"bias_kf, fk_colour_order {order}: cost {found[-1][0]:.3f}", flush=True)
+            out = {"bias_kf": ring_search(kf_cost, weight, min(found, key=lambda c: c[0])[1])}
         worst = kf_cost({})(out["bias_kf"]).max(axis=0)  # the bound is judged a parameter at a time: check
         print(f"bias_kf: {out['bias_kf']!r}\n  worst tuning case RMS / RMS_FK per axis: {[f'{v:.6f}' for v in worst]}",
               flush=True)
+        if lines_only:
+            return out
         fixed = {**out["bias_kf"], "filter": "adaptive_bias_kf"}
         out["adaptive_bias_kf"] = {**fixed, **coordinate_search(
             kf_cost(fixed), {k: experiments.ADAPTIVE_KF[k] for k in ADAPT_GRIDS}, ADAPT_GRIDS, weight=weight)}
@@ -949,7 +953,7 @@ def main(argv=None) -> int:
     if args.tune or args.tune_lines:
         tuned = tune(args.workers, lines_only=args.tune_lines)
         WORK.mkdir(parents=True, exist_ok=True)
-        atomic_write(WORK / "tuned.json", json.dumps(tuned, indent=1))
+        atomic_write(WORK / ("tuned_lines.json" if args.tune_lines else "tuned.json"), json.dumps(tuned, indent=1))
         return 0
     t0 = time.perf_counter()
     seeds, scenarios = EVAL_SEEDS[:args.seeds], tuple(args.scenarios)

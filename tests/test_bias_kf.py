@@ -194,6 +194,29 @@ def test_ringing_line_takes_out_the_tone_its_axis_drives():
     assert not lined.kf.P[6:].any()
 
 
+def test_ringing_lines_follow_the_shaping_states_in_the_state():
+    """With shaping states (two resonators on roll and yaw) and three lines, each line's two states come
+    after the shaping ones, in row order of fk_ring_frequency: its Φ block is resonator(f_ij, ζ_ij)'s, H
+    picks its ṙ/ω on its own attitude axis, and its noise is g_ij²·Q_ij."""
+    from gyroalign_components.fuzzy_ekf.bias_kf import resonator
+    freq = [[0.0, 0.0, 3.0], [4.0, 0.0, 0.0], [0.0, 0.0, 3.5]]
+    damp, gain = [[0.02, 0.03, 0.04], [0.05, 0.06, 0.07], [0.08, 0.09, 0.1]], [[0.0, 0.0, 1e-3], [2e-3, 0.0, 0.0],
+                                                                             [0.0, 0.0, 3e-3]]
+    f = FuzzyEKF(filter="bias_kf", fk_colour=[0.1 * DEG] * 3, fk_colour_frequency=[6.0, 0.0, 6.0], fk_colour_order=2,
+                 fk_ring_frequency=freq, fk_ring_damping=damp, fk_ring_gain=gain)
+    f.step(0.0, 0.01, np.r_[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    kf = f.kf
+    assert kf.n_c == 8 + 6 and kf.x.shape == (6 + 14,)
+    for k, (i, j) in enumerate(((0, 2), (1, 0), (2, 2))):
+        a = 14 + 2 * k  # after a, b (6) and the two shaped axes' 4 states each
+        Phi, Q, C = resonator(freq[i][j], damp[i][j], 0.01)
+        np.testing.assert_array_equal(kf.F[a:a + 2, a:a + 2], Phi)
+        assert np.array_equal(np.nonzero(kf.H0[:, a:a + 2])[0], [i]) and kf.H0[i, a + 1] == C[1]
+        assert kf.lines[k][0] == a and kf.lines[k][1] == j
+        np.testing.assert_allclose(kf.lines[k][2], gain[i][j] ** 2 * Q, rtol=1e-15)
+    assert not kf.Q_c[8:].any() and not kf.Q_c[:, 8:].any()
+
+
 def test_shaping_state_is_off_at_rest():
     """At rest (zero rates: motion weight 0) the shaping state gets no noise, so the filter is the plain one:
     attitude and bias equal to rounding on a noisy FK."""
@@ -336,7 +359,8 @@ def test_bias_filter_waits_for_running_and_reports_zero_bias_before():
                                  {"adapt_time": [0.0] * 3}, {"fk_colour_frequency": [-1.0, 4.5, 4.5]},
                                  {"fk_colour_frequency": [4.5, 0.2, 4.5]}, {"fk_colour_frequency": [4.5, 4.5, 50.0]},
                                  {"fk_colour_frequency": 4.5}, {"fk_ring_frequency": [[0.2] * 3] * 3},
-                                 {"fk_ring_frequency": [3.0] * 3}, {"fk_ring_gain": [[-1e-3] * 3] * 3},
+                                 {"fk_ring_frequency": [3.0] * 3}, {"fk_ring_frequency": [[50.0] * 3] * 3},
+                                 {"fk_ring_gain": [[-1e-3] * 3] * 3}, {"fk_ring_gain": [[2.0] * 3] * 3},
                                  {"fk_ring_damping": [[0.0] * 3] * 3},
                                  {"fk_colour_damping": [0.15, 0.0, 0.15]}, {"fk_colour": [-1e-3] * 3},
                                  {"scale_error": [2.0] * 3}, {"fk_colour_order": 0}, {"fk_colour_order": 3},

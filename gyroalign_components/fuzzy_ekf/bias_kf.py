@@ -14,9 +14,10 @@ measurement z = FK attitude. One step, T = dt:
     Q  = diag(N²T + (σ_sf∘ω·T)², (K² + 2B²/τ_B)T, w_m·σ_c²·Q_c,      N ARW, B bias instability, K RRW (the
               g_ij²·m_j²·Q_ij)                                        gyro's), σ_sf rate-proportional noise
     P⁻ = F P Fᵀ + Q
-    h  = a⁻ + g·τ_l∘ȧ + ṙ_n/ω_c,  ȧ = E(a)ω                         the FK leads the truth by τ_l (the
+    h  = a⁻ + g·τ_l∘ȧ + ṙ_n/ω_c + Σ_j ṙ_ij/ω_ij,  ȧ = E(a)ω         the FK leads the truth by τ_l (the
                                                                       encoders sit before the transmissions' play)
     H  = ∂h/∂x = [I 0 C] + g·diag(τ_l/T)·(F_a − [I 0 0]),  F_a the attitude rows of F, C picks ṙ_n/ω_c,i
+                                                                      and each line's ṙ_ij/ω_ij on axis i
     g  = m²/(m² + m_l²)  (1 when m_l = 0)                            the lead fades out at rest, where it
                                                                       adds only τ_l × the gyro's noise
     z_d,i = z_i(t − d_i)  (d = fk_delay; linear interpolation        the same lead taken out of the FK's
@@ -93,20 +94,19 @@ class BiasKF:
     def __init__(self, x0, P0, bias_P0, q_att, q_bias, fk_var, colour_var, colour_frequency,
                  colour_damping, scale_error, adapt_time, dt: float, cos_min: float, fk_lead, fk_var_rest,
                  motion_threshold: float, motion_time: float, rate_var, lead_threshold: float = 0.0,
-                 fk_delay=(0.0, 0.0, 0.0), colour_order: int = 1, ring_frequency=None, ring_damping=None,
-                 ring_gain=None):
+                 fk_delay=(0.0, 0.0, 0.0), colour_order: int = 1, ring_frequency=((0.0,) * 3,) * 3,
+                 ring_damping=((0.02,) * 3,) * 3, ring_gain=((0.0,) * 3,) * 3):
         """Per-axis noises as arrays; colour_var σ_c², colour_frequency f_c (0: no shaping state on that axis)
         and colour_damping ζ_c per axis; adapt_time τ_a per axis (None: R fixed); fk_lead τ_l per axis;
         fk_var_rest σ_r², motion_threshold m_0, motion_time τ_m, rate_var σ_ω² per axis; lead_threshold m_l;
         fk_delay d per axis; colour_order resonators in series per shaped axis; ring_frequency f_ij,
-        ring_damping ζ_ij, ring_gain g_ij (3×3: axis i, driving axis j; f_ij = 0: no line; None: none)."""
+        ring_damping ζ_ij, ring_gain g_ij (3×3: axis i, driving axis j; f_ij = 0: no line)."""
         shaped = [(i, f, z, v) for i, (f, z, v) in enumerate(zip(colour_frequency, colour_damping, colour_var))
                   if f > 0.0]  # (axis, f_c, ζ_c, σ_c²) of the axes with a shaping state
         m = 2 * colour_order  # states per shaped axis
-        lines = [] if ring_frequency is None else [
-            (i, j, f, ring_damping[i][j], ring_gain[i][j] ** 2) for i, row in enumerate(ring_frequency)
-            for j, f in enumerate(row) if f > 0.0]  # (axis, driving axis, f_ij, ζ_ij, g_ij²)
-        self.n_c = m * len(shaped) + 2 * len(lines)
+        rings = [(i, j, f, ring_damping[i][j], ring_gain[i][j] ** 2) for i, row in enumerate(ring_frequency)
+                 for j, f in enumerate(row) if f > 0.0]  # (axis, driving axis, f_ij, ζ_ij, g_ij²)
+        self.n_c = m * len(shaped) + 2 * len(rings)  # the states after a and b: shaping, then lines
         n = 6 + self.n_c
         self.x = np.zeros(n)
         self.x[:3] = x0
@@ -116,7 +116,7 @@ class BiasKF:
         self.H0[:, :3] = np.eye(3)
         self.H0a = self.H0.copy()  # [I 0 0]
         self.F = np.eye(n)
-        self.Phi_c = np.eye(self.n_c)  # block-diagonal Φ_c and σ_c²·Q_c of the shaped axes
+        self.Phi_c = np.eye(self.n_c)  # block-diagonal Φ_c (shaped axes and lines) and σ_c²·Q_c (shaped axes)
         self.Q_c = np.zeros((self.n_c, self.n_c))
         for j, (i, f, z, v) in enumerate(shaped):
             Phi, Qc, C = resonator(f, z, dt, colour_order)
@@ -124,8 +124,8 @@ class BiasKF:
             self.Q_c[m * j:m * j + m, m * j:m * j + m] = v * Qc
             self.H0[i, 6 + m * j:6 + m * j + m] = C
         self.lines = []  # (first state, driving axis, g²·Q_ij) per line
-        for k, (i, j, f, z, g2) in enumerate(lines):
-            Phi, Qc, C = resonator(f, z, dt)
+        for k, (i, j, f, zeta, g2) in enumerate(rings):
+            Phi, Qc, C = resonator(f, zeta, dt)
             a = m * len(shaped) + 2 * k
             self.Phi_c[a:a + 2, a:a + 2] = Phi
             self.H0[i, 6 + a:8 + a] = C
