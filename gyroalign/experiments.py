@@ -77,9 +77,9 @@ def ring_lines(gain, axis: int = 2, joint: int = SLIDER) -> dict:
 
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,
            "fk_error": [0.01 * DEG] * 3, "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3,
-           "scale_error": [0.0] * 3, "fk_error_rate": [0.0] * 3,
+           "scale_error": [0.005, 0.0, 0.0], "fk_error_rate": [0.0] * 3,
            "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG], "fk_colour_order": 2, "fk_colour_frequency": [6.0] * 3,
-           "fk_colour_damping": [0.25, 0.4, 0.4], **ring_lines([6e-4, 0.0, 6e-4])}
+           "fk_colour_damping": [0.25, 0.4, 0.25], **ring_lines([6e-4, 0.0, 1e-3])}
 ADAPTIVE_KF = {**BEST_KF, "filter": "adaptive_bias_kf", "fk_error": [0.02 * DEG] * 3, "adapt_time": [2.0] * 3}
 
 EXPERIMENTS = {
