@@ -1,4 +1,4 @@
-"""Where in frequency the attitude errors are: the FK's, bias_kf's and the filterpy peer's, per band.
+"""Where in frequency the attitude errors are: the FK's, bias_kf's (with and without its lines), filterpy's, per band.
 
 Per scenario of gyroalign.study and seed pair, one run of the best chain (as the study's tuning runs it);
 the error against the truth from the rise of ``running`` + 5 s (its mean taken out), its periodogram
@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyroalign import scoring, study
+from gyroalign import chain, scoring, study
 from gyroalign_components.common.rotation import wrap_angle
 
 BANDS = (0.0, 0.2, 0.5, 1.0, 2.0, 3.0, 6.0, 12.0, 50.0)  # Hz
-ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "filterpy KF")
+ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf without the ringing lines (study.SERIES_KF, last round's BEST_KF)",
+              "filterpy KF")
 
 
 def band_rms(r, est: np.ndarray) -> np.ndarray:
@@ -35,7 +36,9 @@ def band_rms(r, est: np.ndarray) -> np.ndarray:
 def task(args) -> tuple:
     scenario, pair = args
     r = study.chain_base(scenario, pair)
-    ests = (study.vec(r, "platform.att_fk"), study.vec(r, "fuzzy_ekf.att_est"), study.peer_estimate(r, "filterpy_kf"))
+    series = chain.rerun(r, {"fuzzy_ekf": study.SERIES_KF}, ("fuzzy_ekf",))
+    ests = (study.vec(r, "platform.att_fk"), study.vec(r, "fuzzy_ekf.att_est"), study.vec(series, "fuzzy_ekf.att_est"),
+            study.peer_estimate(r, "filterpy_kf"))
     return scenario, [np.linalg.norm(band_rms(r, e), axis=1) for e in ests]
 
 
