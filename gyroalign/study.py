@@ -815,7 +815,9 @@ def report(raw: dict, best: str = "bias_kf") -> str:
           "tuned per scenario against that scenario's truth: the bar of a plain KF. bias_kf is another model: "
           "R from rest to motion and the resonant shaping state for the FK's error in the band of the "
           "transmissions' and the plate's ringing (3–12 Hz), which the encoders do not see and the gyro does "
-          "(benchmarks/error_bands.py); a white R must weight the FK by one gain at every frequency. "
+          "(benchmarks/error_bands.py), and narrow ringing lines for the one transmission mode the yaw motion "
+          "rings (slider s1's, 3 Hz), their noise in proportion to the yaw rate; a white R must weight the FK "
+          "by one gain at every frequency. "
           + (f"Above the oracle: {', '.join(over)}." if over else "It is below the oracle on every scenario."),
           "- the best peer: at rest the bound is FK itself (the FK's error there is its static geometry offset, "
           "which no filter with H = I can remove) and bias_kf equals FK; that offset is in every estimator's "
