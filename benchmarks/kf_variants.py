@@ -25,9 +25,9 @@ VARIANTS = {
     "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": [0.0] * 3},
     "one resonator (the BEST_KF of two rounds ago, study.SHAPED_KF)": study.SHAPED_KF,
     "no ringing lines (the last round's BEST_KF, study.SERIES_KF)": study.SERIES_KF,
-    "ringing lines' gains × 2": experiments.ring_lines([2 * row[2] for row in experiments.BEST_KF["fk_ring_gain"]]),
+    "ringing lines' gains × 2": experiments.ring_lines([2 * g for g in experiments.ring_gains(experiments.BEST_KF)]),
     "ringing lines on every axis (each at the largest tuned gain)":
-        experiments.ring_lines([max(row[2] for row in experiments.BEST_KF["fk_ring_gain"])] * 3),
+        experiments.ring_lines([max(experiments.ring_gains(experiments.BEST_KF))] * 3),
     "ringing lines twice as wide (damping 0.04)": {"fk_ring_damping": [[0.04] * 3] * 3},
     "one resonator, BEST_KF's widths (fk_colour_order 1)": {"fk_colour_order": 1},
     "shaping state at 4.5 Hz": {"fk_colour_frequency": [4.5] * 3},

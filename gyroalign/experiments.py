@@ -63,16 +63,22 @@ BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL
 BEST_PLATFORM = {"fk_backlash": list(BACKLASH), "fk_compliance": list(TRANSMISSION_FREQUENCY),
                  "fk_mode": list(MODE_FREQUENCY)}
 SLIDER = 3  # the slowest transmission, slider s1's (TRANSMISSION_FREQUENCY[3], 3 Hz): yaw rings it
+YAW = 2  # the body axis whose motion drives it (z)
 
 
-def ring_lines(gain, axis: int = 2, joint: int = SLIDER) -> dict:
-    """bias_kf's ringing lines (fk_ring_*) of the transmission ``joint``'s mode (the platform's default
-    frequency and damping: a machine's frequency sweep gives both) on each attitude axis, driven by the motion
-    about body axis ``axis``, with the SD per unit rate ``gain`` per attitude axis (s; 0: no line there)."""
-    f, damping = TRANSMISSION_FREQUENCY[joint], system.port("platform", "transmission_damping").start[joint]
-    return {"fk_ring_frequency": [[f if g > 0.0 and j == axis else 0.0 for j in range(3)] for g in gain],
+def ring_lines(gain) -> dict:
+    """bias_kf's ringing lines (fk_ring_*) of slider s1's transmission mode (the platform's default frequency
+    and damping: a machine's frequency sweep gives both) on each attitude axis, driven by the motion about
+    body axis z, with the SD per unit rate ``gain`` per attitude axis (s; 0: no line there)."""
+    f, damping = TRANSMISSION_FREQUENCY[SLIDER], system.port("platform", "transmission_damping").start[SLIDER]
+    return {"fk_ring_frequency": [[f if g > 0.0 and j == YAW else 0.0 for j in range(3)] for g in gain],
             "fk_ring_damping": [[damping] * 3] * 3,
-            "fk_ring_gain": [[float(g) if j == axis else 0.0 for j in range(3)] for g in gain]}
+            "fk_ring_gain": [[float(g) if j == YAW else 0.0 for j in range(3)] for g in gain]}
+
+
+def ring_gains(kf: dict) -> list[float]:
+    """ring_lines' ``gain`` of the estimator parameters ``kf`` (0 on every axis without lines)."""
+    return [row[YAW] for row in kf.get("fk_ring_gain", [[0.0] * 3] * 3)]
 
 
 BEST_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3,

@@ -355,7 +355,7 @@ DELAY_KF = {**GYRO_LEAD_KF, "fk_lead": [0.0] * 3, "fk_lead_threshold": 0.0, "fk_
 COMPLIANCE_KF = {**DELAY_KF, "fk_delay": [0.0] * 3, "fk_error": [0.05 * DEG, 0.07 * DEG, 0.05 * DEG],
                  "scale_error": [0.0, 0.03, 0.01], "fk_error_rate": [0.0, 0.002, 0.0]}  # last round's, on COMPLIANCE_FK
 NO_LINES = experiments.ring_lines([0.0] * 3)  # no ringing lines: a variant merged on BEST_KF (kf_variants) drops them
-LINE_AXES = " and ".join(n for n, row in zip(("roll", "pitch", "yaw"), experiments.BEST_KF["fk_ring_gain"]) if row[2])
+LINE_AXES = " and ".join(n for n, g in zip(("roll", "pitch", "yaw"), experiments.ring_gains(experiments.BEST_KF)) if g)
 SHAPED_KF = {"filter": "bias_kf", "fk_delay": [0.0] * 3, "fk_lead": [0.0] * 3, "fk_error": [0.01 * DEG] * 3,
              "fk_error_rest": [1e-9] * 3, "bias_sigma0": [6.250e-4] * 3, "scale_error": [0.01, 0.0, 0.0],
              "fk_error_rate": [0.0] * 3, "fk_colour": [0.07 * DEG, 0.1 * DEG, 0.07 * DEG],
@@ -481,8 +481,8 @@ def ring_search(kf_cost, weight, kf: dict) -> dict:
     platform's damping; any other fk_ring_* of ``kf`` is dropped), their gain per attitude axis searched over
     RING_GRID on the tuning cases, the rest of ``kf`` fixed; the cost and the bound as bias_kf's in tune."""
     fixed = {k: v for k, v in kf.items() if not k.startswith("fk_ring")}
-    start = [row[2] for row in kf.get("fk_ring_gain", [[0.0] * 3] * 3)]
-    gain = coordinate_search(lambda v: kf_cost(fixed)(experiments.ring_lines(v["gain"])), {"gain": start},
+    gain = coordinate_search(lambda v: kf_cost(fixed)(experiments.ring_lines(v["gain"])),
+                             {"gain": experiments.ring_gains(kf)},
                              {"gain": RING_GRID}, bound=1.0 + EQUAL, weight=weight)["gain"]
     return {**fixed, **experiments.ring_lines(gain)}
 
