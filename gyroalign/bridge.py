@@ -12,6 +12,7 @@ import os
 import platform
 import shlex
 import shutil
+import site
 import subprocess
 import sys
 import sysconfig
@@ -53,12 +54,22 @@ def compiler_command() -> list[str]:
 
 def python_record() -> dict:
     """The Python this build runs, as the linux64 binary will look for it: version, shared
-    libpython ('' for a static build), home (sys.base_prefix) and sys.path (existing entries)."""
+    libpython ('' for a static build), home (sys.base_prefix) and the entries of sys.path that belong
+    to that installation (under sys.prefix or sys.base_prefix: the standard library and the
+    environment's site-packages, where numpy is; the user's site-packages too): never the working
+    folder, the checkout or a temporary folder, so the record is the same wherever the build runs."""
     lib = ""
     if sysconfig.get_config_var("Py_ENABLE_SHARED"):
         cand = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
         lib = str(cand.resolve()) if cand.is_file() else ""
-    path = [p for p in sys.path if p and Path(p).is_absolute() and Path(p).exists()]
+    roots = [Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()]
+    user = Path(site.getusersitepackages()).resolve() if site.ENABLE_USER_SITE else None
+
+    def own(entry: str) -> bool:
+        q = Path(entry).resolve()
+        return any(q.is_relative_to(r) for r in roots) or q == user
+
+    path = [p for p in sys.path if p and Path(p).is_absolute() and Path(p).exists() and own(p)]
     return {"version": f"{sys.version_info.major}.{sys.version_info.minor}", "library": lib,
             "home": sys.base_prefix, "path": path}
 

@@ -6,14 +6,22 @@ folder (gyroalign.docs regenerates the generated parts of tracked files).
 in ``out/fmu_src``), the SSD and SSV sources generated into ``out/ssp_src`` and packed with the
 FMUs into ``out/ssp/<experiment>.ssp`` (ssp_build). With ``only``, just those FMUs (an .ssp needs
 all five).
+
+Never stale: ``stale(ssp)`` says why an archive is not what a build now would pack (its SSD or a
+parameter set differs from what the experiments and the calibrations give now, or an FMU was built
+from other sources); ``ensure_built`` rebuilds the default build folder when one of its archives is
+missing or stale (every entry point that runs an experiment by name goes through it).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
+import sys
 import time
 from pathlib import Path
 
-from . import fmu_build, paths, ssp_build, system
+from . import experiments, fmu_build, paths, ssp_build, system
 
 
 def build_fmus(out: Path, only=None) -> list[Path]:
@@ -27,12 +35,73 @@ def build_fmus(out: Path, only=None) -> list[Path]:
 
 
 def build_system(out: Path, only=None) -> Path:
-    """Build the FMUs and (without ``only``) every .ssp under ``out``; returns ``out/ssp``."""
-    out = Path(out)
+    """Build the FMUs and (without ``only``) every .ssp under ``out``, holding its lock; returns ``out/ssp``."""
+    with _locked(Path(out)):
+        return _build(Path(out), only)
+
+
+def _build(out: Path, only=None) -> Path:
     build_fmus(out, only)
     if not only:
         ssp_build.write_ssp_sources(out / "ssp_src")
         ssp_build.pack(out / "fmus", out / "ssp", out / "ssp_src")
+    return out / "ssp"
+
+
+def stale(ssp: Path) -> str | None:
+    """None if ``ssp`` holds what a build from the current sources, experiments and calibrations would
+    pack; else why not (an archive without a build record: 'no build record')."""
+    rec = ssp_build.read_record(ssp)
+    if rec is None:
+        return "no build record (not built by gyroalign build)"
+    exp = rec.get("experiment")
+    if exp not in experiments.EXPERIMENTS:
+        return f"its experiment {exp!r} is not defined any more"
+    sources = {c: fmu_build.source_hash(c) for c in system.COMPONENTS}
+    want = ssp_build.record(exp, ssp_build.system_members(exp), sources)
+    changed = [n.removeprefix("resources/") for n, h in want["files"].items() if rec["files"].get(n) != h]
+    changed += [f"the {c} FMU" for c, h in want["sources"].items() if rec["sources"].get(c) != h]
+    if not changed:
+        return None
+    return f"{', '.join(changed)} built from other sources, experiments or calibrations than the current ones"
+
+
+@contextlib.contextmanager
+def _locked(out: Path):
+    """Hold the build folder's lock (one build of a folder at a time, across processes)."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def ensure_built(out: Path | None = None, experiment: str | None = None, report=None) -> Path:
+    """The ``out/ssp`` folder (default: ./build/ssp) with every archive current: rebuilt (saying why,
+    on stderr, or to ``report``) when ``experiment``'s archive (default: any) is missing or stale."""
+    out = Path(out or paths.build_dir())
+    say = report or (lambda text: print(text, file=sys.stderr))
+    names = [experiment] if experiment else list(experiments.EXPERIMENTS)
+
+    def why() -> str | None:
+        for n in names:
+            ssp = out / "ssp" / f"{n}.ssp"
+            reason = "missing" if not ssp.is_file() else stale(ssp)
+            if reason:
+                return f"{ssp}: {reason}"
+        return None
+
+    if why() is None:
+        return out / "ssp"
+    with _locked(out):
+        reason = why()  # another process may have rebuilt it meanwhile
+        if reason:
+            say(f"{reason}: rebuilding {out} (gyroalign build)")
+            t0 = time.perf_counter()
+            _build(out)
+            say(f"built in {time.perf_counter() - t0:.1f} s")
     return out / "ssp"
 
 

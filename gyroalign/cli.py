@@ -35,7 +35,7 @@ def cmd_validate(sub) -> None:
             for path in validate.record_references(args.only):
                 print(f"recorded {path}")
         result = validate.validate(args.fmu_dir, args.only)
-        return 1 if any(result.values()) else 0
+        return 1 if validate.failed(result) else 0
 
     p.set_defaults(func=run)
 

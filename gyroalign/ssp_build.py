@@ -8,10 +8,14 @@ parameter set per experiment and component, bare FMU variable names, so that
 every SSP tool — OSP libcosim included — binds it at the component).
 
 ``pack`` zips ``build/ssp/<experiment>.ssp`` = that SSD + the five FMUs + the
-experiment's parameter sets under ``resources/``.
+experiment's parameter sets under ``resources/``, and a build record (``BUILD_RECORD``: the
+experiment, the sha256 of the SSD and of each parameter set, each FMU's source hash) by which
+``gyroalign.build.stale`` tells an archive that a build now would not make.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -180,20 +184,55 @@ def stale_files(ssp_dir: Path = SSP_DIR) -> list[str]:
     return stale
 
 
+BUILD_RECORD = "resources/gyroalign_build.json"  # what an archive was packed from (``record``)
+
+
+def record(experiment: str, members: dict[str, bytes], sources: dict[str, str | None]) -> dict:
+    """The build record of an archive of ``experiment``: the sha256 of its SSD and parameter-set
+    ``members`` (archive name -> bytes) and the source hash of each component's FMU (``sources``)."""
+    return {"experiment": experiment, "files": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(members.items())},
+            "sources": dict(sorted(sources.items()))}
+
+
+def system_members(experiment: str, ssp_dir: Path | None = None) -> dict[str, bytes]:
+    """Archive name -> bytes of the SSD and ``experiment``'s parameter sets: read from ``ssp_dir``, or
+    (None) as the generator writes them now."""
+    names = {SSD_NAME: SSD_NAME, **{f"resources/{c}.ssv": f"{experiment}/{c}.ssv" for c in system.COMPONENTS}}
+    if ssp_dir is not None:
+        return {n: (Path(ssp_dir) / rel).read_bytes() for n, rel in names.items()}
+    files = {SSD_NAME: _text(ssd_tree()), **{f"{experiment}/{c}.ssv": _text(ssv_tree(experiment, c))
+                                              for c in system.COMPONENTS}}
+    return {n: files[rel].encode() for n, rel in names.items()}
+
+
+def read_record(ssp: Path) -> dict | None:
+    """The build record of an .ssp (None for an archive without one, or not an archive)."""
+    try:
+        with zipfile.ZipFile(ssp) as z:
+            return json.loads(z.read(BUILD_RECORD)) if BUILD_RECORD in z.namelist() else None
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return None
+
+
 def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP_DIR) -> list[Path]:
     """Zip build/ssp/<experiment>.ssp for every experiment: SystemStructure.ssd,
-    resources/<Model>.fmu and resources/<component>.ssv."""
+    resources/<Model>.fmu, resources/<component>.ssv and the build record."""
+    from .fmu_build import recorded_hash
+
     fmu_dir, out_dir, ssp_dir = Path(fmu_dir), Path(out_dir), Path(ssp_dir)
     for comp in system.COMPONENTS:
         if not (fmu_dir / fmu_filename(comp)).is_file():
             raise FileNotFoundError(f"{fmu_dir / fmu_filename(comp)}: FMU missing; run gyroalign build")
+    sources = {comp: recorded_hash(fmu_dir / fmu_filename(comp)) for comp in system.COMPONENTS}
     written = []
     for name in experiments.EXPERIMENTS:
         target = out_dir / f"{name}.ssp"
+        members = system_members(name, ssp_dir)
         with replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.write(ssp_dir / SSD_NAME, SSD_NAME)
+            z.writestr(SSD_NAME, members[SSD_NAME])
             for comp in system.COMPONENTS:
                 z.write(fmu_dir / fmu_filename(comp), f"resources/{fmu_filename(comp)}")
-                z.write(ssp_dir / name / f"{comp}.ssv", f"resources/{comp}.ssv")
+                z.writestr(f"resources/{comp}.ssv", members[f"resources/{comp}.ssv"])
+            z.writestr(BUILD_RECORD, json.dumps(record(name, members, sources), indent=1))
         written.append(target)
     return written

@@ -14,6 +14,7 @@ from __future__ import annotations
 import difflib
 import io
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,21 +61,47 @@ class Component:
     callbacks: object = None  # the ctypes callbacks, kept alive
 
 
+class StaleBuildWarning(UserWarning):
+    """An .ssp given by path was built from other sources, experiments or calibrations than the
+    current ones (it runs as given)."""
+
+
 def resolve_scenario(scenario: str | os.PathLike) -> Path:
-    """An experiment name → ./build/ssp/<name>.ssp (``gyroalign build`` makes it); a path → itself
-    (must exist)."""
+    """An experiment name → ./build/ssp/<name>.ssp, built or rebuilt first if it is missing or stale
+    (gyroalign.build.ensure_built); a path → itself (must exist): one in ./build/ssp is rebuilt when
+    stale like a name, one elsewhere runs as given, with a StaleBuildWarning if it is one of ours and
+    stale."""
+    from . import build
+
     s = str(scenario)
     if s.endswith(".ssp") or os.sep in s:
         p = Path(s)
         if not p.is_file():
             raise SimulationError(f"scenario file {s!r} does not exist")
+        managed = paths.build_dir() / "ssp"
+        if p.resolve().parent == managed.resolve() and p.stem in experiments.EXPERIMENTS:
+            _ensure_built(build, p.stem)
+        elif (reason := _stale_of_ours(build, p)) is not None:
+            warnings.warn(f"{p}: {reason}; it runs as given (`gyroalign build` makes a current one)",
+                          StaleBuildWarning, stacklevel=3)
         return p
     if s not in experiments.EXPERIMENTS:
         raise SimulationError(f"unknown scenario {s!r}; known: {', '.join(experiments.EXPERIMENTS)} (or an .ssp path)")
-    p = paths.build_dir() / "ssp" / f"{s}.ssp"
-    if not p.is_file():
-        raise SimulationError(f"{p} does not exist: build it with `gyroalign build` (here, or give an .ssp path)")
-    return p
+    return _ensure_built(build, s) / f"{s}.ssp"
+
+
+def _ensure_built(build, experiment: str) -> Path:
+    try:
+        return build.ensure_built(paths.build_dir(), experiment)
+    except (OSError, RuntimeError, ValueError) as e:
+        raise SimulationError(f"building {paths.build_dir()} failed: {e}") from None
+
+
+def _stale_of_ours(build, ssp: Path) -> str | None:
+    """Why ``ssp`` is stale, for an archive that gyroalign built (None for a current one or another tool's)."""
+    from .ssp_build import read_record
+
+    return build.stale(ssp) if read_record(ssp) is not None else None
 
 
 def read_system(ssp: Path, workdir: Path) -> tuple[list[Component], list[tuple]]:

@@ -12,6 +12,12 @@ every double round-trips exactly (gzip, no timestamp, no file name: the same byt
 same numbers). The inputs are recorded from the monolithic chain
 (``gyroalign.chain.run_chain``), i.e. what the upstream cores feed the
 component; the FMU gets that experiment's parameter values too.
+
+"Validated" means: every output of the FMU, run alone on this machine, is identical to its reference or
+within that signal's stated tolerance (``ULPS``: what the last bits of another CPU's and math library's
+kernels can accumulate), never further. References can be recorded on any machine: two machines'
+recordings are within tolerance of each other. Within one machine the claims stay bit for bit (FMU
+against core, co-simulation against chain, C hosts against fmpy).
 """
 from __future__ import annotations
 
@@ -207,17 +213,97 @@ def run_fmu(fmu: Path, core_class, u: np.ndarray, dt: float, params: dict | None
 
 
 # -- comparing ---------------------------------------------------------------------------
-def differences(names, ref_time, expected: np.ndarray, actual: np.ndarray) -> list[str]:
-    """One line per signal that is not bit-identical (NaN equals NaN): where it first differs."""
-    out = []
-    for j, n in enumerate(names):
+# A reference recorded on one machine cannot be bit-exact on all: numpy picks its sin/cos/exp kernels
+# by CPU (SIMD or not), OpenBLAS its BLAS kernels (OPENBLAS_CORETYPE), glibc its libm variant. Each
+# operation then rounds differently in the last bit, and the cores carry that on. So a comparison with a
+# shipped reference has three outcomes: identical, within tolerance, differs; only the last fails.
+# The tolerance of an output port is ULPS[component] units in the last place of the port's scale (its
+# largest magnitude over the run, every element: a vector's zero elements are rounding noise about 0 on
+# the scale of the others); Integer and Boolean ports must be identical.
+EPS = float(np.finfo(float).eps)
+ULPS = {
+    # closed form in t (a smooth step, sines, an interpolated table): a few roundings per sample,
+    # which SIMD and libm kernels differ in by at most a few ulp of the value each
+    "motion_profile": 64,
+    # recursive (integrators, filters, Newton solves started from the last solution, a Kalman filter):
+    # every rounding of a step is carried by the states for the rest of the run; a stable recursion
+    # accumulates at most (steps x roundings per step) ulp: 6000 x ~100 < 2**20 (2.3e-10 of the scale)
+    "platform": 2**20, "gyro": 2**20, "compensator": 2**20, "fuzzy_ekf": 2**20,
+}
+IDENTICAL, WITHIN, DIFFERS = "identical", "within tolerance", "differs"
+
+
+@dataclass
+class Comparison:
+    """One output signal against its reference: ``outcome`` (IDENTICAL, WITHIN or DIFFERS), the largest
+    |difference| ``worst`` at time ``t_worst``, the tolerance ``tol``, the port's ``scale``, the count of
+    points that are not bit-identical (``n``) and that differ by more than ``tol`` (``n_over``)."""
+
+    signal: str
+    outcome: str
+    worst: float
+    t_worst: float
+    tol: float
+    scale: float
+    n: int
+    n_over: int
+    points: int
+    expected: float  # the reference and the value at the first point over tol (else at the worst)
+    actual: float
+
+    def text(self) -> str:
+        ulps = f" ({self.worst / (EPS * self.scale):.3g} ulp of its scale {self.scale:.3g})" if self.scale else ""
+        if self.outcome == DIFFERS:
+            return (f"{self.signal}: differs at {self.n_over} of {self.points} points by more than {self.tol:.3g}, "
+                    f"first at t={round(self.t_worst, 9)!r}: reference {self.expected!r}, FMU {self.actual!r} "
+                    f"(max |diff| {self.worst:.3g}{ulps})")
+        return (f"{self.signal}: max |diff| {self.worst:.3g}{ulps} at t={round(self.t_worst, 9)!r}, "
+                f"tolerance {self.tol:.3g}")
+
+
+def tolerances(core_class, name: str, expected: np.ndarray) -> np.ndarray:
+    """The tolerance of every output signal (columns of ``expected``): ULPS[name] ulp of its port's scale,
+    0 for Integer and Boolean ports."""
+    tol, j = np.zeros(expected.shape[1]), 0
+    for p in core_class.PORTS:
+        if p.causality != "output":
+            continue
+        cols = slice(j, j + p.size)
+        if p.type == "Real":
+            block = np.abs(expected[:, cols])
+            scale = float(block[np.isfinite(block)].max(initial=0.0))
+            tol[cols] = ULPS[name] * EPS * scale
+        j += p.size
+    return tol
+
+
+def compare(name: str, ref_time, expected: np.ndarray, actual: np.ndarray) -> list[Comparison]:
+    """Every output signal of component ``name``: ``actual`` against ``expected`` (NaN equals NaN)."""
+    cls = system.core_class(name)
+    tol, out = tolerances(cls, name, expected), []
+    for j, signal in enumerate(cls.output_names()):
         a, b = expected[:, j], actual[:, j]
-        bad = ~((a == b) | (np.isnan(a) & np.isnan(b)))
-        if bad.any():
-            k = int(np.argmax(bad))
-            out.append(f"{n}: differs at {int(bad.sum())} of {len(a)} points, first at t={float(ref_time[k])!r}: "
-                       f"reference {float(a[k])!r}, FMU {float(b[k])!r} (max |diff| {np.nanmax(np.abs(a - b)):.3g})")
+        same = (a == b) | (np.isnan(a) & np.isnan(b))
+        diff = np.where(same, 0.0, np.abs(a - b))
+        diff = np.where(np.isnan(diff), np.inf, diff)  # NaN against a number: over any tolerance
+        over = diff > tol[j]
+        k = int(np.argmax(over)) if over.any() else int(np.argmax(diff))
+        outcome = DIFFERS if over.any() else WITHIN if (~same).any() else IDENTICAL
+        scale = tol[j] / (ULPS[name] * EPS)
+        out.append(Comparison(signal, outcome, float(diff.max()), float(ref_time[k]), float(tol[j]), scale,
+                              int((~same).sum()), int(over.sum()), len(a), float(a[k]), float(b[k])))
     return out
+
+
+def outcome(comparisons: list[Comparison]) -> str:
+    """The outcome of a whole comparison: the worst of its signals'."""
+    kinds = {c.outcome for c in comparisons}
+    return DIFFERS if DIFFERS in kinds else WITHIN if WITHIN in kinds else IDENTICAL
+
+
+def differences(name: str, ref_time, expected: np.ndarray, actual: np.ndarray) -> list[str]:
+    """One line per signal that differs from its reference by more than its tolerance."""
+    return [c.text() for c in compare(name, ref_time, expected, actual) if c.outcome == DIFFERS]
 
 
 def ensure_current(fmu: Path, name: str, report=print) -> Path:
@@ -234,27 +320,43 @@ def ensure_current(fmu: Path, name: str, report=print) -> Path:
         return fmu_build.build_fmu(name, system.COMPONENTS[name], fmu.parent, Path(work))
 
 
-def check(fmu: Path, name: str, experiment: str = REFERENCE_EXPERIMENT) -> list[str]:
-    """The differences of ``fmu`` (component ``name``) from its reference of ``experiment``."""
+def check(fmu: Path, name: str, experiment: str = REFERENCE_EXPERIMENT) -> list[Comparison]:
+    """``fmu`` (component ``name``) against its reference of ``experiment``, signal by signal."""
     cls = system.core_class(name)
     ref = read_reference(reference_path(name, experiment), cls)
     dt = float(ref.time[1] - ref.time[0]) if len(ref.time) > 1 else system.DT
     y = run_fmu(fmu, cls, ref.u, dt, scalar_params(name, reference_params(name, experiment)))
-    return differences(ref.output_names, ref.time, ref.y, y)
+    return compare(name, ref.time, ref.y, y)
 
 
-def validate(fmu_dir: Path, names=None, report=print) -> dict[str, list[str]]:
+def summary(comparisons: list[Comparison]) -> str:
+    """One line: the outcome, and for a tolerance the worst signal against its tolerance."""
+    kind = outcome(comparisons)
+    if kind == IDENTICAL:
+        return "OK, identical to the reference (bit for bit)"
+    if kind == DIFFERS:
+        return f"DIFFERS ({sum(c.outcome == DIFFERS for c in comparisons)} signals beyond their tolerance)"
+    w = max((c for c in comparisons if c.outcome == WITHIN), key=lambda c: c.worst / c.tol)
+    return (f"OK, within tolerance ({sum(c.outcome == WITHIN for c in comparisons)} signals not bit-identical; "
+            f"worst {w.text()})")
+
+
+def validate(fmu_dir: Path, names=None, report=print) -> dict[str, dict[str, list[Comparison]]]:
     """Rerun every FMU (rebuilt first if stale) against each of its references; component ->
-    list of differences."""
+    experiment -> its signals' comparisons (``outcome`` of each list: IDENTICAL, WITHIN or DIFFERS)."""
     result = {}
     for name in names or system.COMPONENTS:
         fmu = ensure_current(Path(fmu_dir) / f"{system.COMPONENTS[name]}.fmu", name, report)
-        result[name] = []
+        result[name] = {}
         for experiment in REFERENCE_EXPERIMENTS:
-            diffs = check(fmu, name, experiment)
-            result[name] += [f"{experiment}: {d}" for d in diffs]
-            report(f"{name} ({experiment}, {REFERENCE_STOP_TIME:g} s): "
-                   + ("OK, bit-identical to reference" if not diffs else "DIFFERS"))
-            for line in diffs:
-                report(f"  {line}")
+            cs = result[name][experiment] = check(fmu, name, experiment)
+            report(f"{name} ({experiment}, {REFERENCE_STOP_TIME:g} s): {summary(cs)}")
+            for c in cs:
+                if c.outcome == DIFFERS:
+                    report(f"  {c.text()}")
     return result
+
+
+def failed(result: dict) -> bool:
+    """Whether any comparison of ``validate``'s result differs."""
+    return any(outcome(cs) == DIFFERS for by in result.values() for cs in by.values())

@@ -5,6 +5,7 @@ Reference bits on every clock, messages as text, no crash at exit, no memory
 kept per instance."""
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import subprocess
@@ -92,6 +93,14 @@ def plan(path: Path, unzip: Path, name: str, rows: int | None = None, clock="uni
     return path
 
 
+@functools.cache
+def core_outputs(name: str) -> tuple:
+    """(the pitch-sine reference, the core's outputs on this machine for its inputs)."""
+    cls = system.core_class(name)
+    ref = validate.read_reference(validate.reference_path(name), cls)
+    return ref, validate.run_core(cls, ref.u, system.DT, validate.reference_params(name))
+
+
 def run_host(host, plan_path, env_kind="system-python") -> subprocess.CompletedProcess:
     return subprocess.run([str(host), str(plan_path)], capture_output=True, text=True, env=foreign_env(env_kind),
                           timeout=600)
@@ -105,14 +114,16 @@ def outputs(stdout: str) -> np.ndarray:
 @pytest.mark.parametrize("env_kind", ["no-python", "system-python"])
 @pytest.mark.parametrize("name", NAMES)
 def test_c_host_reproduces_the_reference_bit_for_bit(host, unzipped, tmp_path, name, env_kind, clock):
-    """The pitch-sine reference (60 s at 10 ms) replayed: every output equals it bit for bit, exit 0."""
+    """The pitch-sine reference's inputs (60 s at 10 ms) replayed: every output equals the core's on this
+    machine bit for bit (and so the reference within its tolerance), exit 0."""
     r = run_host(host, plan(tmp_path / "plan", unzipped[name], name, clock=clock), env_kind)
     assert r.returncode == 0, r.stderr
     assert "init 0" in r.stdout and "step " not in r.stdout, r.stdout[:500] + r.stderr
-    ref = validate.read_reference(validate.reference_path(name), system.core_class(name))
+    ref, y_core = core_outputs(name)
     y = outputs(r.stdout)
     assert y.shape == ref.y[1:].shape
-    assert validate.differences(ref.output_names, ref.time[1:], ref.y[1:], y) == []
+    np.testing.assert_array_equal(y, y_core[1:])
+    assert validate.differences(name, ref.time[1:], ref.y[1:], y) == []
 
 
 def test_percent_in_a_string_parameter_is_text_not_a_format(host, unzipped, tmp_path):
@@ -277,9 +288,10 @@ def test_fmpy_cycles_keep_no_memory_and_exit_cleanly(fmus, tmp_path):
     assert codes == [0] * 20
 
 
-def test_fmpy_simulate_fmu_clock_gives_the_reference_bits(fmus):
+def test_fmpy_simulate_fmu_clock_gives_the_core_bits(fmus):
     """fmpy's simulate_fmu steps h = t_(k+1) − t_k, not 0.01 in the last bit on most steps; the
-    FMU counts its own samples, so the outputs equal the reference (MotionProfile: no inputs)."""
+    FMU counts its own samples, so the outputs equal the core's on the uniform clock (MotionProfile: no
+    inputs)."""
     from fmpy import simulate_fmu
 
     name = "motion_profile"
@@ -290,4 +302,5 @@ def test_fmpy_simulate_fmu_clock_gives_the_reference_bits(fmus):
                      output=cls.output_names())
     assert np.sum(np.diff(r["time"]) != system.DT) > len(r) // 2  # the clock is not uniform in the last bit
     y = np.column_stack([r[n] for n in cls.output_names()]).astype(float)
-    assert validate.differences(ref.output_names, ref.time, ref.y, y) == []
+    np.testing.assert_array_equal(y, core_outputs(name)[1])
+    assert validate.differences(name, ref.time, ref.y, y) == []

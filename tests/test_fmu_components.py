@@ -70,30 +70,64 @@ def test_conformance(fmus, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_fmu_alone_equals_reference_and_core(fmus, name):
+def test_fmu_alone_equals_core_and_validates_against_the_reference(fmus, name):
+    """On one machine the FMU and its core agree bit for bit; the shipped reference (recorded on another
+    machine, perhaps) within each signal's tolerance."""
     cls, ref, params, kw = _case(name)
     y_fmu = run_fmu(fmus[name], cls, ref.u, DT, params)
-    np.testing.assert_array_equal(y_fmu, ref.y)
-    np.testing.assert_array_equal(run_core(cls, ref.u, DT, kw), ref.y)
+    np.testing.assert_array_equal(y_fmu, run_core(cls, ref.u, DT, kw))
+    assert validate.differences(name, ref.time, ref.y, y_fmu) == []
 
 
-def test_validate_command_reports_a_difference(fmus, tmp_path, monkeypatch, capsys):
-    name = "gyro"
+def _validate_with(tmp_path, monkeypatch, fmus, name, y):
+    """validate and the CLI of component ``name`` against a pitch-sine reference with outputs ``y``."""
     cls, ref, _, _ = _case(name)
-    y = ref.y.copy()
-    y[500, 1] = np.nextafter(y[500, 1], np.inf)  # one ulp, one sample
     bad = tmp_path / "reference.csv.gz"
     validate.write_reference(bad, ref.time, ref.input_names, ref.u, ref.output_names, y)
     real, first = validate.reference_path, validate.REFERENCE_EXPERIMENT
     monkeypatch.setattr(validate, "reference_path", lambda n, e=first: bad if e == first else real(n, e))
-    result = validate.validate(fmus[name].parent, [name])
-    assert len(result[name]) == 1
-    assert result[name][0].startswith(f"pitch_sin: volts[2]: differs at 1 of {len(ref.time)} points, first at t=5.0: "
-                                      "reference ")
     from gyroalign import cli
 
-    assert cli.main(["validate", "--fmu-dir", str(fmus[name].parent), "--only", name]) == 1
+    return validate.validate(fmus[name].parent, [name]), cli.main(["validate", "--fmu-dir", str(fmus[name].parent),
+                                                                  "--only", name])
+
+
+def test_validate_tells_identical_within_tolerance_and_differs(fmus, tmp_path, monkeypatch, capsys):
+    """Three outcomes: a reference one ulp off at one sample is within tolerance (exit 0, the worst case
+    printed); twice the tolerance off differs (exit 1, the signal, time and values named); a Boolean one
+    sample off differs whatever the size."""
+    name = "gyro"
+    cls, ref, params, _ = _case(name)
+    y0 = run_fmu(fmus[name], cls, ref.u, DT, params)
+    y = y0.copy()
+    y[500, 1] = np.nextafter(y[500, 1], np.inf)  # one ulp, one sample
+    result, rc = _validate_with(tmp_path, monkeypatch, fmus, name, y)
+    assert rc == 0 and not validate.failed(result)
+    (c,) = [c for c in result[name]["pitch_sin"] if c.outcome != validate.IDENTICAL]
+    assert (c.signal, c.outcome, c.n, c.t_worst) == ("volts[2]", validate.WITHIN, 1, 5.0)
+    assert "within tolerance" in capsys.readouterr().out
+    tol = validate.tolerances(cls, name, y0)[1]
+    assert 0 < tol < 1e-9 * np.abs(y0[:, :3]).max()
+    y[500, 1] = y0[500, 1] + 2 * tol
+    result, rc = _validate_with(tmp_path, monkeypatch, fmus, name, y)
+    assert rc == 1 and validate.failed(result)
+    (line,) = validate.differences(name, ref.time, y, y0)
+    assert line.startswith(f"volts[2]: differs at 1 of {len(ref.time)} points by more than ")
+    assert "first at t=5.0: reference " in line
     assert "volts[2]: differs" in capsys.readouterr().out
+
+
+def test_integer_and_boolean_outputs_must_be_identical():
+    name = "motion_profile"
+    cls = system.core_class(name)
+    kinds = {n: p.type for p in cls.PORTS if p.causality == "output" for n in p.scalar_names()}
+    flag = next(n for n, t in kinds.items() if t != "Real")
+    _, ref, _, _ = _case(name)
+    y = ref.y.copy()
+    j = cls.output_names().index(flag)
+    y[100, j] = 1.0 - y[100, j]
+    assert validate.tolerances(cls, name, ref.y)[j] == 0.0
+    assert [line.split(":")[0] for line in validate.differences(name, ref.time, ref.y, y)] == [flag]
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import shutil
 
+import numpy as np
 import pytest
 
 from gyroalign import fmu_build, system, validate
@@ -27,10 +28,12 @@ def test_a_one_number_change_fails_validation(tmp_path, name, path, old, new):
     assert text.count(old) == 1, f"{path}: the mutated text is not there any more; update MUTATIONS"
     (src / path).write_text(text.replace(old, new))
     fmu = fmu_build.build_fmu(name, system.COMPONENTS[name], tmp_path / "out", tmp_path / "work", src)
-    diffs = {e: validate.check(fmu, name, e) for e in validate.REFERENCE_EXPERIMENTS}
-    assert any(diffs.values()), f"{name}: the change {old!r} -> {new!r} passed validation"
-    first = next(d for ds in diffs.values() for d in ds)
-    assert "differs at" in first and "first at t=" in first
+    diffs = [c for e in validate.REFERENCE_EXPERIMENTS for c in validate.check(fmu, name, e)
+             if c.outcome == validate.DIFFERS]
+    assert diffs, f"{name}: the change {old!r} -> {new!r} passed validation"
+    worst = max(c.worst / c.tol if c.tol else np.inf for c in diffs)
+    assert worst > 100, f"{name}: the change is only {worst:.3g} x the tolerance off"  # and not at its edge
+    assert "differs at" in diffs[0].text() and "first at t=" in diffs[0].text()
     assert fmu_build.recorded_hash(fmu) != fmu_build.source_hash(name)  # and validate would rebuild it
 
 
@@ -40,9 +43,9 @@ def test_validate_rebuilds_a_stale_fmu(tmp_path):
     said = []
     fmu_build_hash = fmu_build.source_hash(name)
     result = validate.validate(tmp_path, [name], said.append)
-    assert result == {name: []}
+    assert list(result) == [name] and not validate.failed(result)
     assert any("not found: building it" in s for s in said)
     assert fmu_build.recorded_hash(fmu) == fmu_build_hash
     said.clear()
-    assert validate.validate(tmp_path, [name], said.append) == {name: []}
+    assert not validate.failed(validate.validate(tmp_path, [name], said.append))
     assert not any("building" in s for s in said)
