@@ -84,5 +84,10 @@ def test_packed_ssp_holds_ssd_fmus_and_parameter_sets(fmus):
         names = set(z.namelist())
         assert z.read("SystemStructure.ssd") == (ssp_build.SSP_DIR / "SystemStructure.ssd").read_bytes()
         assert z.read("resources/compensator.ssv") == (ssp_build.SSP_DIR / "pitch_sin" / "compensator.ssv").read_bytes()
-    assert names == {"SystemStructure.ssd"} | {f"resources/{ssp_build.fmu_filename(c)}" for c in system.COMPONENTS} | {
+    fmus_in = {f"resources/{ssp_build.fmu_filename(c)}" for c in system.COMPONENTS}
+    assert names == {"SystemStructure.ssd", ssp_build.BUILD_RECORD} | fmus_in | {
         f"resources/{c}.ssv" for c in system.COMPONENTS}
+    with zipfile.ZipFile(fmus.parent / "ssp" / "pitch_sin.ssp") as z:
+        rec = ssp_build.read_record(fmus.parent / "ssp" / "pitch_sin.ssp")
+        assert rec["experiment"] == "pitch_sin" and set(rec["sources"]) == set(system.COMPONENTS)
+        assert rec["files"] == ssp_build.record("pitch_sin", {n: z.read(n) for n in rec["files"]}, {})["files"]
