@@ -1,14 +1,14 @@
 """Build the five components as FMI 2.0 co-simulation FMUs and the SSP archives into build/.
 
-    python build_fmus.py [--out build] [--only platform gyro]
+    python build_fmus.py [--output build] [--only platform gyro]
 
-The same as ``gyroalign build`` (gyroalign/build.py): build/fmus/<Model>.fmu and
+The same as ``gyroalign build`` (gyroalign/packaging/build.py): build/fmus/<Model>.fmu and
 build/ssp/<experiment>.ssp. Nothing outside build/ is written; ``gyroalign docs``
 regenerates the README port tables and ssp/.
 """
 import sys
 
-from gyroalign.build import main
+from gyroalign.packaging.build import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -46,7 +46,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from gyroalign import batch, build, master
+from gyroalign import batch
+from gyroalign.cosim import master
+from gyroalign.packaging import build
 
 SECTION = "## Batch simulations (benchmarks/bench_batch.py)"
 MC_SECTION = "## Monte Carlo (benchmarks/bench_batch.py --monte-carlo N)"
@@ -288,7 +290,7 @@ def monte_carlo(ssp: Path, stop_time: float, n: int, budget: float | None, chunk
     print(f"  CPU per worker per wall s {cpu / (wall * workers):.2f}; {done * stop_time / cpu:.1f} simulated s per "
           "worker CPU s")
     print(f"  peak RSS per worker: {', '.join(f'{x:.0f}' for x in rss)} MiB; this process {peak_rss_mib():.0f} MiB")
-    ekf = table[[f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]]
+    ekf = table[[batch.score_column("fuzzy_ekf.att_est", "rms", a) for a in ("roll", "pitch", "yaw")]]
     print("  fuzzy EKF RMS (deg) over the seeds, roll / pitch / yaw: mean "
           + " / ".join(f"{x:.4g}" for x in ekf.mean()) + ", SD " + " / ".join(f"{x:.2g}" for x in ekf.std()))
 

@@ -11,7 +11,8 @@ import time
 
 import numpy as np
 
-from gyroalign import chain, system
+from gyroalign import system
+from gyroalign.cosim import chain
 
 AIMS_US = {"motion_profile": None, "platform": 100, "gyro": 20, "compensator": 30, "fuzzy_ekf": 40}
 CHAIN_AIM_US = 250

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gyroalign import chain, experiments, stepping, system, validate
+from gyroalign import experiments, system
+from gyroalign.cosim import chain, stepping
+from gyroalign.validation import validate
 
 ROOT = Path(__file__).resolve().parent.parent
 

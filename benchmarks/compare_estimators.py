@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gyroalign import chapter4, figures
+from gyroalign.thesis import chapter4, figures
 
 
 def main(argv=None) -> int:

@@ -2,7 +2,7 @@
 
 Per (gyro seed, platform seed), 60 s chain runs of the pitch experiments with dyn_skip = 0, 1, 2
 (the experiments' compensator parameters otherwise: the thesis's, offline static compensation and
-the (I + M̂)⁻¹ alignment; with ``--improved``, the improved choices of gyroalign/chapter4.py
+the (I + M̂)⁻¹ alignment; with ``--improved``, the improved choices of gyroalign/thesis/chapter4.py
 ``IMPROVED`` that act on the compensator besides the two this script varies itself, dyn_skip and
 the dyn-2 method: ``online`` static compensation and the ``full_alignment`` K̂⁻¹, all or those
 named); scoring as tests/test_findings.py (from the rise of ``running``, error = wrap(att_gyro − truth)):
@@ -22,7 +22,9 @@ import time
 
 import numpy as np
 
-from gyroalign import chain, chapter4, experiments, scoring
+from gyroalign import experiments, scoring
+from gyroalign.cosim import chain
+from gyroalign.thesis import chapter4
 from gyroalign_components.common.rotation import wrap_angle
 
 RAD_TO_DEG = scoring.RAD_TO_DEG

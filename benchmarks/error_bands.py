@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyroalign import chain, scoring, study
+from gyroalign import scoring
+from gyroalign.cosim import chain
+from gyroalign.study import estimators as study
 from gyroalign_components.common.rotation import wrap_angle
 
 BANDS = (0.0, 0.2, 0.5, 1.0, 2.0, 3.0, 6.0, 12.0, 50.0)  # Hz

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gyroalign import chain, experiments, study
+from gyroalign import experiments
+from gyroalign.cosim import chain
+from gyroalign.study import estimators as study
 
 BEST = experiments.BEST_PLATFORM
 FKS = {"raw encoders": study.RAW_FK, "play out": study.PLAY_FK, "play and transmissions out": study.COMPLIANCE_FK,

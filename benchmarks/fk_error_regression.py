@@ -24,7 +24,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from gyroalign import experiments, scoring, study
+from gyroalign import experiments, scoring
+from gyroalign.study import estimators as study
 
 LAGS = range(0, 30, 3)  # steps
 

@@ -5,7 +5,7 @@ study's tuning uses it), the estimator's core re-stepped with experiments.BEST_K
 (BEST_KF with some parameters changed). Prints per scenario the RMS norm (°, mean over the pairs) and
 the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost, Σ over the cases and axes of
 RMS/‖RMS of BEST_KF‖ (``study.tune`` weighs each case so, from its start).
-A variant that wins here is a candidate for the next ``python -m gyroalign.study --tune``, not a tuning.
+A variant that wins here is a candidate for the next ``gyroalign study --tune``, not a tuning.
 
     python benchmarks/kf_variants.py [--pairs 11,10 21,20 31,30] [--workers 2]
 """
@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from gyroalign import experiments, study
+from gyroalign import experiments
+from gyroalign.study import estimators as study
 
 DEG = math.pi / 180.0
 VARIANTS = {

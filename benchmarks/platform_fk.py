@@ -10,7 +10,7 @@ Parseval on the FFT of the window) and the mean and peak to peak of true − FK 
 
 The EKF columns twice: on the thesis's chain (the experiment's compensator and EKF: offline static
 compensation, the (I + M̂)⁻¹ alignment, dyn_skip 0, endpoint dyn 2, the thesis's fuzzy weighting) and
-on the improved one (every improved choice of gyroalign/chapter4.py, ``chapter4.improved``: online
+on the improved one (every improved choice of gyroalign/thesis/chapter4.py, ``chapter4.improved``: online
 static compensation, K̂⁻¹, dyn_skip 2, window-mean dyn 2). The FK columns are the same on both (the
 platform runs upstream of them; checked).
 
@@ -23,7 +23,9 @@ import time
 
 import numpy as np
 
-from gyroalign import chain, chapter4, experiments, scoring
+from gyroalign import experiments, scoring
+from gyroalign.cosim import chain
+from gyroalign.thesis import chapter4
 from gyroalign_components.common.rotation import wrap_angle
 
 EXPERIMENT = "pitch_sin"

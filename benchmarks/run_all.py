@@ -19,7 +19,7 @@ cores), so the wall time includes the time others held the cores; the CPU time d
 when the other processes share the caches). The load average is printed with every round. Every figure is
 "median [min … max] (n)" over the rounds.
 
-    python benchmarks/run_all.py [--rounds 5] [--hour-rounds 5] [--stop-time 60] [--out results/benchmarks.md]
+    python benchmarks/run_all.py [--rounds 5] [--hour-rounds 5] [--stop-time 60] [--output results/benchmarks.md]
 """
 from __future__ import annotations
 
@@ -37,7 +37,9 @@ import bench_cores
 import bench_fmus
 import numpy as np
 
-from gyroalign import build, chain, experiments, master, stepping, system
+from gyroalign import experiments, system
+from gyroalign.cosim import chain, master, stepping
+from gyroalign.packaging import build
 from gyroalign_components.platform.core import TRUTH_TOL
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,7 +49,7 @@ spread = bench_batch.spread
 
 HOUR_SCRIPT = """
 import sys, time
-from gyroalign import master
+from gyroalign.cosim import master
 t = time.perf_counter()
 master.simulate(sys.argv[1], stop_time=float(sys.argv[2]), output=sys.argv[3], progress=False, keep=False)
 print(time.perf_counter() - t)
@@ -279,7 +281,7 @@ def report(rounds: list[dict], hours: list[dict], T: float, loads: list[str], ar
         f"(ndarray.sum) {spread(f['numpy'], '{:.2f}')} µs. An iteration is about 150 float operations.",
         f"- FMI: our master makes {f['calls'][0]:.0f} calls per step (memmoves of the wiring, fmi2Set/GetXXX per "
         f"type and FMU, fmi2DoStep). From Python each would cost {spread(f['call'], '{:.2f}')} µs through ctypes "
-        f"({spread(fmi, '{:.0f}')} µs per step); the C loop (gyroalign/shim/cosim_loop.c) makes them without: "
+        f"({spread(fmi, '{:.0f}')} µs per step); the C loop (gyroalign/cosim/cosim_loop.c) makes them without: "
         f"Python loop − C loop {spread(loop_gain, '{:.1f}')} µs per step (CPU).",
         f"- 100× real time leaves {1e4 / 100:g} µs per step for five cores and the master. The Platform's two "
         f"Newton solves and its linearisation alone cost {spread(newton, '{:.0f}')} µs at the iteration counts above; "
@@ -307,7 +309,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hour-rounds", type=int, default=5, help="of those, rounds with a 1 h run (default 5)")
     ap.add_argument("--stop-time", type=float, default=60.0, help="s of the system runs (default 60)")
     ap.add_argument("--hour", type=float, default=3600.0, help="s of the long run (default 3600)")
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks.md")
+    ap.add_argument("--output", "-o", type=Path, default=ROOT / "results" / "benchmarks.md")
     args = ap.parse_args(argv)
     T = args.stop_time
     params = experiments.get(EXPERIMENT).params
@@ -327,7 +329,7 @@ def main(argv=None) -> int:
                       f"{rounds[-1]['chain']:.2f} s; load average {loads[-1]}", file=sys.stderr)
     text = report(rounds, hours, T, loads, args)
     print(text)
-    bench_batch.write_section(args.out, text, SECTION, block=False)
+    bench_batch.write_section(args.output, text, SECTION, block=False)
     return 0
 
 

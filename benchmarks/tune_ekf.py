@@ -18,7 +18,8 @@ import math
 
 import numpy as np
 
-from gyroalign import chain, experiments, scoring
+from gyroalign import experiments, scoring
+from gyroalign.cosim import chain
 
 EXPERIMENT = "pitch_sin"
 TUNE = (11, 10)

@@ -1,6 +1,6 @@
 """``python -m gyroalign``: the command line (gyroalign/cli.py)."""
 import sys
 
-from .cli import main
+from gyroalign.cli import main
 
 sys.exit(main())

@@ -43,15 +43,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from gyroalign import experiments, progress, scoring
+from gyroalign.cosim import master, ssp_system
+from gyroalign.files import atomic_write, replacing
 from gyroalign_components.common.ports import EULER
 
-from . import experiments, master, progress, scoring, ssp_system
-from .files import atomic_write, replacing
-
 SEEDS = ("gyro.seed", "platform.seed", "motion_profile.seed")
-ESTIMATES = {"gyro": "compensator.att_gyro", "fk": "platform.att_fk", "ekf": "fuzzy_ekf.att_est"}
-STATS = ("rms", "max", "drift")
-SCORED = ["motion_profile.running"] + [f"{f}[{i}]" for f in (scoring.TRUTH, *ESTIMATES.values()) for i in (1, 2, 3)]
+ESTIMATES = ("compensator.att_gyro", "platform.att_fk", "fuzzy_ekf.att_est")  # scored, named as in the system
+STATS = {"rms": "deg", "max": "deg", "drift": "deg/min"}  # each statistic and its unit
+SCORED = ["motion_profile.running"] + [f"{f}[{i}]" for f in (scoring.TRUTH, *ESTIMATES) for i in (1, 2, 3)]
+
+
+def score_column(estimate: str, stat: str, axis: str) -> str:
+    """The table column of one score: ``<estimate>.<stat>.<axis> [<unit>]``."""
+    return f"{estimate}.{stat}.{axis} [{STATS[stat]}]"
+
+
+SCORE_COLUMNS = [score_column(e, s, a) for e in ESTIMATES for s in STATS for a in EULER]
 JOURNAL, TABLE_CSV, TABLE_PARQUET, SUMMARY, SIGNALS = "runs.jsonl", "runs.csv", "runs.parquet", "summary.png", "signals"
 
 
@@ -223,12 +231,12 @@ def _system(run: Run) -> master.System:
 
 
 def score_row(r: np.ndarray) -> dict:
-    """``<estimate>.<stat>.<axis>`` of every estimate in ESTIMATES against the truth (scoring.score)."""
+    """Every SCORE_COLUMNS value: each estimate in ESTIMATES against the truth (scoring.score)."""
     out = {}
-    for est, field in ESTIMATES.items():
-        sc = scoring.score(r, field)
+    for est in ESTIMATES:
+        sc = scoring.score(r, est)
         for stat in STATS:
-            out.update({f"{est}.{stat}.{axis}": float(x) for axis, x in zip(EULER, getattr(sc, stat))})
+            out.update({score_column(est, stat, axis): float(x) for axis, x in zip(EULER, getattr(sc, stat))})
     return out
 
 
@@ -517,8 +525,7 @@ def swept_names(runs: list[Run]) -> list[str]:
 
 
 def _columns(runs: list[Run]) -> list[str]:
-    scores = [f"{e}.{s}.{a}" for e in ESTIMATES for s in STATS for a in EULER]
-    return ["key", "experiment", *swept_names(runs), *SEEDS, "status", "error", *scores, "wall_s", "pid"]
+    return ["key", "experiment", *swept_names(runs), *SEEDS, "status", "error", *SCORE_COLUMNS, "wall_s", "pid"]
 
 
 def sweep(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict | None = None, seeds=None,
@@ -547,7 +554,7 @@ def summary_plot(table: pd.DataFrame, swept: list[str], stat: str = "rms") -> by
     for j, axis in enumerate(EULER):
         ax = axs[j]
         for est in ESTIMATES:
-            col = f"{est}.{stat}.{axis}"
+            col = score_column(est, stat, axis)
             for other, g in ok.groupby(others, sort=False, dropna=False) if others else [((), ok)]:
                 s = g.groupby(x, sort=False)[col].agg(["mean", "min", "max"]).reindex(
                     [v for v in levels if v in set(g[x])])

@@ -8,10 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from gyroalign import paths, ssv, system
+from gyroalign.files import atomic_write
 from gyroalign_components.common import ports as _ports
-
-from . import paths, system
-from .files import atomic_write
 
 DIR = paths.calibrations_dir()  # shipped with the package
 STATIC = DIR / "static_offline.ssv"  # compensator.bias_offline: the offline static calibration
@@ -22,16 +21,14 @@ NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 def write(path: Path, params: dict, description: str) -> Path:
     """Write {component: {parameter: value}} as one ParameterSet with hierarchical names."""
-    from .ssp_build import _value, scalar_parameters
-
     ET.register_namespace("ssv", NS)
     root = ET.Element(f"{{{NS}}}ParameterSet", {"version": "1.0", "name": Path(path).stem,
                                                  "generationTool": "gyroalign.calibration",
                                                  "description": description})
     group = ET.SubElement(root, f"{{{NS}}}Parameters")
     for comp, values in params.items():
-        for p, name, v in scalar_parameters(comp, values):
-            tag, attrs = _value(p, v)
+        for p, name, v in ssv.scalar_parameters(comp, values):
+            tag, attrs = ssv.value_element(p, v)
             ET.SubElement(ET.SubElement(group, f"{{{NS}}}Parameter", {"name": f"{comp}.{name}"}),
                           f"{{{NS}}}{tag}", attrs)
     ET.indent(root, space="  ")

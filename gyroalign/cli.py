@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import paths
+from gyroalign import paths
 
 BUILD_FMUS = paths.build_dir() / "fmus"
 
@@ -18,14 +18,15 @@ BUILD_FMUS = paths.build_dir() / "fmus"
 def cmd_validate(sub) -> None:
     """validate: rerun every FMU against its reference CSV (exit 1 on a difference)."""
     p = sub.add_parser("validate", help="rerun each FMU (rebuilt if stale) against its 60 s references "
-                       "(gyroalign_components/<name>/reference_*.csv.gz)")
+                       "(components/<name>/reference_*.csv.gz)")
     p.add_argument("--fmu-dir", type=Path, default=BUILD_FMUS, help="where the FMUs are (default: build/fmus)")
     p.add_argument("--only", nargs="+", metavar="COMPONENT", help="subset of the components")
     p.add_argument("--record", action="store_true",
                    help="first rewrite the reference CSVs from the model cores (monolithic chain)")
 
     def run(args) -> int:
-        from . import system, validate
+        from gyroalign import system
+        from gyroalign.validation import validate
 
         unknown = sorted(set(args.only or ()) - set(system.COMPONENTS))
         if unknown:
@@ -42,10 +43,10 @@ def cmd_validate(sub) -> None:
 
 def cmd_simulate(sub) -> None:
     """simulate: co-simulate a scenario (experiment name or .ssp) and write a CSV."""
-    from . import experiments
+    from gyroalign import experiments
 
     p = sub.add_parser("simulate", help="co-simulate a scenario through the SSP system")
-    p.add_argument("scenario", nargs="?", default=experiments.DEFAULT,
+    p.add_argument("experiment", nargs="?", metavar="EXPERIMENT", default=experiments.DEFAULT,
                    help=f"experiment ({', '.join(experiments.EXPERIMENTS)}) or an .ssp path")
     p.add_argument("--stop-time", type=float, help="s (default: the experiment's)")
     p.add_argument("--master", choices=("gauss-seidel", "jacobi"), default="gauss-seidel",
@@ -62,18 +63,19 @@ def cmd_simulate(sub) -> None:
                         "(for long runs; not with --print-score)")
 
     def run(args) -> int:
-        from . import batch, master
+        from gyroalign import batch
+        from gyroalign.cosim import master
 
         out = args.output
         if out is None:  # default: results/<scenario>.csv in the current folder, created if need be
-            out = Path("results") / f"{Path(str(args.scenario)).stem}.csv"
+            out = Path("results") / f"{Path(str(args.experiment)).stem}.csv"
             out.parent.mkdir(exist_ok=True)
         if args.stream and args.print_score:
             print("error: --print-score needs the run in memory: not with --stream", file=sys.stderr)
             return 2
         try:
             sets = dict(batch.parse_set(t) for t in args.sets)
-            with master.System(args.scenario) as s:
+            with master.System(args.experiment) as s:
                 names = batch.expand(sets, s.parameter_names())
                 r = s.simulate(args.stop_time, args.master, out, ssv=args.ssv,
                                parameters={n: v for given, v in sets.items() for n in names[given]},
@@ -83,7 +85,7 @@ def cmd_simulate(sub) -> None:
             return 2
         print(f"streamed -> {out}" if r is None else f"{len(r) - 1} steps, {len(r.dtype.names) - 1} signals -> {out}")
         if args.print_score:
-            from . import scoring
+            from gyroalign import scoring
 
             k = scoring.start_index(r)
             if not (r["motion_profile.running"] > 0.5).any():
@@ -100,19 +102,19 @@ def cmd_simulate(sub) -> None:
 
 def score_table(scores: dict) -> str:
     """The scores of ``batch.score_row`` as a text table: one line per estimate, roll / pitch / yaw."""
-    from . import batch
+    from gyroalign import batch
 
-    lines = [f"{'estimate':<9} {'RMS (deg)':<28} {'max |e| (deg)':<28} drift (deg/min)"]
+    lines = [f"{'estimate':<20} {'RMS (deg)':<28} {'max |e| (deg)':<28} drift (deg/min)"]
     for est in batch.ESTIMATES:
-        cols = [" / ".join(f"{scores[f'{est}.{stat}.{a}']:.4g}" for a in ("roll", "pitch", "yaw"))
+        cols = [" / ".join(f"{scores[batch.score_column(est, stat, a)]:.4g}" for a in ("roll", "pitch", "yaw"))
                 for stat in batch.STATS]
-        lines.append(f"{est:<9} {cols[0]:<28} {cols[1]:<28} {cols[2]}")
+        lines.append(f"{est:<20} {cols[0]:<28} {cols[1]:<28} {cols[2]}")
     return "\n".join(lines)
 
 
 def cmd_sweep(sub) -> None:
     """sweep: a batch of co-simulations on Dask (parameters × seeds × experiments), table + plot in a folder."""
-    from . import experiments
+    from gyroalign import experiments
 
     p = sub.add_parser("sweep", help="batch co-simulation: parameter sweep / Monte Carlo on Dask")
     p.add_argument("experiments", nargs="+", metavar="EXPERIMENT",
@@ -122,6 +124,7 @@ def cmd_sweep(sub) -> None:
     how = p.add_mutually_exclusive_group()
     how.add_argument("--grid", dest="zip", action="store_false", help="cross the --set lists (default)")
     how.add_argument("--zip", dest="zip", action="store_true", help="take the --set lists together")
+    p.set_defaults(zip=False)  # crossed: both actions share the destination, so its default is said once here
     p.add_argument("--seeds", help="seeds, e.g. 1-20 or 1,3,5: gyro, platform and motion seed each "
                                    "(default: the experiment's own)")
     p.add_argument("--stop-time", type=float, help="s (default: the experiment's)")
@@ -134,16 +137,11 @@ def cmd_sweep(sub) -> None:
                    help="folder: runs.csv, runs.parquet, summary.png; rerunning into it skips the runs done")
 
     def run(args) -> int:
-        from . import batch, master
+        from gyroalign import batch
+        from gyroalign.cosim import master
 
         try:
-            values = {}
-            for text in args.sets:
-                name, value = batch.parse_set(text)
-                values[name] = [batch.parse_value(v) for v in value.split(",")]
-            seeds = batch.parse_seeds(args.seeds) if args.seeds else None
-            runs = batch.plan(args.experiments, grid=None if args.zip else values, zipped=values if args.zip else None,
-                              seeds=seeds, stop_time=args.stop_time, master_name=args.master)
+            runs = sweep_runs(args)
             recorded = batch.read_journal(args.output)
             done = sum(recorded.get(r.key, {}).get("status") == "ok" for r in runs)
             print(f"{len(runs)} runs, {done} of them done already in {args.output}")
@@ -165,7 +163,7 @@ def cmd_sweep(sub) -> None:
         for _, row in failed.head(5).iterrows():
             print(f"failed: {row['key']}: {row['error']}", file=sys.stderr)
         swept = batch.swept_names(runs) or ["experiment"]
-        rms = [f"ekf.rms.{a}" for a in ("roll", "pitch", "yaw")]
+        rms = [batch.score_column("fuzzy_ekf.att_est", "rms", a) for a in ("roll", "pitch", "yaw")]
         print(table.groupby(swept, dropna=False)[rms].agg(["mean", "std"]).to_string(float_format="%.4g"))
         print(f"{len(table) - len(failed)} ok, {len(failed)} failed -> {args.output}/runs.csv, runs.parquet, "
               "summary.png")
@@ -174,17 +172,32 @@ def cmd_sweep(sub) -> None:
     p.set_defaults(func=run)
 
 
+def sweep_runs(args) -> list:
+    """The runs of ``gyroalign sweep``'s arguments: the --set lists crossed (or with --zip, taken together)
+    × seeds × experiments."""
+    from gyroalign import batch
+
+    values = {}
+    for text in args.sets:
+        name, value = batch.parse_set(text)
+        values[name] = [batch.parse_value(v) for v in value.split(",")]
+    seeds = batch.parse_seeds(args.seeds) if args.seeds else None
+    return batch.plan(args.experiments, grid=None if args.zip else values, zipped=values if args.zip else None,
+                      seeds=seeds, stop_time=args.stop_time, master_name=args.master)
+
+
 def cmd_figures(sub) -> None:
     """figures: rerun every chapter-4 experiment through the co-simulation, write results/."""
     p = sub.add_parser("figures", help="rerun the chapter-4 experiments, write figures and summary to results/")
-    p.add_argument("--out", type=Path, default=paths.results_dir(),
+    p.add_argument("--output", "-o", type=Path, default=paths.results_dir(),
                    help="output folder (default: the repository's results/)")
 
     def run(args) -> int:
-        from . import figures, master
+        from gyroalign.cosim import master
+        from gyroalign.thesis import figures
 
         try:
-            for path in figures.make_all(args.out):
+            for path in figures.make_all(args.output):
                 print(path)
         except master.SimulationError as e:
             print(f"error: {e}", file=sys.stderr)
@@ -199,7 +212,10 @@ def cmd_main(sub) -> None:
     p = sub.add_parser("main", help="build FMUs + SSPs, co-simulate the default scenario, write results and plots")
 
     def run(args) -> int:
-        from . import build, chapter4, experiments, figures, files, master, plots
+        from gyroalign import experiments, files
+        from gyroalign.cosim import master
+        from gyroalign.packaging import build
+        from gyroalign.thesis import chapter4, figures, plots
 
         ssp = build.build_system(paths.build_dir())
         name = experiments.DEFAULT
@@ -215,27 +231,54 @@ def cmd_main(sub) -> None:
     p.set_defaults(func=run)
 
 
+def add_calibration_output(p) -> None:
+    """--output DIR (default ./calibrations) and --replace-shipped, for the commands that write calibrations."""
+    p.add_argument("--output", "-o", type=Path, default=Path("calibrations"),
+                   help="folder for the .ssv (default: ./calibrations; use it with simulate --ssv)")
+    p.add_argument("--replace-shipped", action="store_true",
+                   help="instead, replace the shipped calibration the experiments use (gyroalign/calibrations)")
+
+
+def calibration_path(args, shipped: Path) -> Path:
+    """Where a command writes the calibration whose shipped file is ``shipped``."""
+    return shipped if args.replace_shipped else args.output / shipped.name
+
+
+def wrote_calibration(path: Path, args) -> None:
+    print(path)
+    if args.replace_shipped:
+        print(f"note: replaced the shipped calibration {path.name}: every experiment that uses it runs with it "
+              "now (and ./build is rebuilt on next use)", file=sys.stderr)
+
+
 def cmd_calibrate(sub) -> None:
     """calibrate: the offline static calibration from many rest runs (thesis §3.2.1), written as an .ssv."""
-    from . import calibration, static_calibration
+    from gyroalign import calibration
+    from gyroalign.thesis import static_calibration
 
     p = sub.add_parser("calibrate", help="offline static calibration: mean rest rate of many gyro switch-ons")
-    p.add_argument("--runs", type=int, default=len(static_calibration.SEEDS), help="rest runs (default: %(default)s)")
-    p.add_argument("--first-seed", type=int, default=static_calibration.SEEDS[0],
-                   help="gyro seed of the first run; run i uses first + i (default: %(default)s)")
+    first, last = static_calibration.SEEDS[0], static_calibration.SEEDS[-1]
+    p.add_argument("--seeds", default=f"{first}-{last}", help="gyro seeds of the rest runs, one run each, at least "
+                   "two (default: %(default)s)")
     p.add_argument("--stop-time", type=float, default=static_calibration.STOP_TIME, help="s per run")
-    p.add_argument("--output", "-o", type=Path, default=calibration.STATIC, help="the .ssv (default: %(default)s)")
+    add_calibration_output(p)
 
     def run(args) -> int:
-        from .scoring import RAD_TO_DEG
+        from gyroalign import batch
+        from gyroalign.scoring import RAD_TO_DEG
 
-        if args.runs < 2:
-            print("error: --runs must be >= 2 (the calibration's SD needs two)", file=sys.stderr)
+        try:
+            seeds = batch.parse_seeds(args.seeds)
+        except batch.BatchError as e:
+            print(f"error: {e}", file=sys.stderr)
             return 2
-        cal = static_calibration.calibrate(range(args.first_seed, args.first_seed + args.runs), args.stop_time)
+        if len(seeds) < 2:
+            print("error: --seeds must give at least two runs (the calibration's SD needs two)", file=sys.stderr)
+            return 2
+        cal = static_calibration.calibrate(seeds, args.stop_time)
         for label, v in (("bias", cal.bias), ("run-to-run SD", cal.sd), ("standard error", cal.se)):
             print(f"{label} (x, y, z): {', '.join(f'{x * RAD_TO_DEG:.4f}' for x in v)} °/s")
-        print(static_calibration.write(cal, args.output))
+        wrote_calibration(static_calibration.write(cal, calibration_path(args, calibration.STATIC)), args)
         return 0
 
     p.set_defaults(func=run)
@@ -243,21 +286,21 @@ def cmd_calibrate(sub) -> None:
 
 def cmd_align(sub) -> None:
     """align: the alignment experiment (roll, pitch, yaw sines) and its least-squares fit (thesis §3.1)."""
-    from . import alignment, calibration
+    from gyroalign import calibration
+    from gyroalign.thesis import alignment
 
     p = sub.add_parser("align", help="identify the gyro's misalignment, scale factors and biases from roll, pitch "
                        "and yaw sines; write the compensator's align_matrix as .ssv")
     p.add_argument("--seed", type=int, default=alignment.SEED, help="gyro seed of the first run (default: %(default)s)")
     p.add_argument("--amplitude", type=float, default=alignment.AMPLITUDE_DEG, help="degrees (default: %(default)s)")
     p.add_argument("--stop-time", type=float, default=alignment.STOP_TIME, help="s per run (default: %(default)s)")
-    p.add_argument("--mounting", type=Path, default=calibration.MOUNTING, help="the .ssv of (I + M)^-1")
-    p.add_argument("--full", type=Path, default=calibration.FULL, help="the .ssv of K^-1")
+    add_calibration_output(p)
 
     def run(args) -> int:
         f = alignment.fit(alignment.records(args.seed, args.amplitude / alignment.RAD_TO_DEG, args.stop_time))
         print(alignment.report(f))
-        print(alignment.write(f, "mounting", args.mounting))
-        print(alignment.write(f, "full", args.full))
+        for kind, shipped in (("mounting", calibration.MOUNTING), ("full", calibration.FULL)):
+            wrote_calibration(alignment.write(f, kind, calibration_path(args, shipped)), args)
         return 0
 
     p.set_defaults(func=run)
@@ -270,8 +313,8 @@ def cmd_faults(sub) -> None:
     p.add_argument("--output", "-o", type=Path, default=Path("results") / "faults.md", help="the report")
 
     def run(args) -> int:
-        from . import faults
-        from .files import atomic_write
+        from gyroalign.files import atomic_write
+        from gyroalign.validation import faults
 
         rows = faults.run(args.fmu_dir)
         args.output.parent.mkdir(parents=True, exist_ok=True)
@@ -285,7 +328,7 @@ def cmd_faults(sub) -> None:
 
 def cmd_build(sub) -> None:
     """build: the FMUs and the SSP archives (what ``python build_fmus.py`` does)."""
-    from . import build
+    from gyroalign.packaging import build
 
     p = sub.add_parser("build", help="build the FMUs (build/fmus) and the SSP archives (build/ssp)")
     build.add_arguments(p)
@@ -297,7 +340,7 @@ def cmd_docs(sub) -> None:
     p = sub.add_parser("docs", help="regenerate the README port tables and ssp/ from the port declarations")
 
     def run(args) -> int:
-        from . import docs
+        from gyroalign.packaging import docs
 
         for f in docs.write_docs():
             print(f"rewrote {f}")
@@ -306,16 +349,45 @@ def cmd_docs(sub) -> None:
     p.set_defaults(func=run)
 
 
+def cmd_study(sub) -> None:
+    """study: the estimator study (gyroalign.study.estimators; ``gyroalign study --help`` for its options)."""
+    p = sub.add_parser("study", help="the estimator study: our filters, FK and peers on nine motions, many seeds; "
+                       "writes results/estimators.md", add_help=False)
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the study's own options (--tune, --ablation, …)")
+
+    def run(args) -> int:
+        import os
+
+        os.environ.setdefault("OMP_NUM_THREADS", "1")  # one BLAS thread per worker process
+        from gyroalign.study import estimators
+
+        return estimators.main(args.args + args.extra)
+
+    p.set_defaults(func=run)
+
+
 COMMANDS = [cmd_build, cmd_docs, cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate,
-            cmd_align, cmd_faults]
+            cmd_align, cmd_faults, cmd_study]
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command line's parser: every command of COMMANDS, and --version."""
+    from gyroalign import __version__
+
+    p = argparse.ArgumentParser(prog="gyroalign", description="gyroscope auto-alignment FMU set")
+    p.add_argument("--version", action="version", version=f"gyroalign {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(sub)
+    return p
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="gyroalign", description="gyroscope auto-alignment FMU set")
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add in COMMANDS:
-        add(sub)
-    args = parser.parse_args(argv)
+    parser_ = parser()
+    args, extra = parser_.parse_known_args(argv)
+    if extra and args.command != "study":  # only the study takes options this parser does not know
+        parser_.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.extra = extra
     return args.func(args)
 
 

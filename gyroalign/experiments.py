@@ -6,16 +6,16 @@ cores' defaults, per component. The same data feed the monolithic chain
 parameter sets (``ssp/<name>/<component>.ssv``), so both run the same thing.
 ``with_seeds`` is the parameter set the findings test, the figures and the
 benchmarks share (scoring: gyroalign/scoring.py). The chapter-4 experiments run
-the thesis's choices (``_LITERAL``, ``FK_THESIS``); gyroalign/figures.py names
+the thesis's choices (``_LITERAL``, ``FK_THESIS``); gyroalign/thesis/figures.py names
 the improved variants beside them.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from gyroalign import calibration, system
+from gyroalign.thesis import alignment
 from gyroalign_components.platform.core import BACKLASH, MODE_FREQUENCY, TRANSMISSION_FREQUENCY
-
-from . import alignment, calibration, system
 
 
 @dataclass(frozen=True)
@@ -45,11 +45,11 @@ _DYN2 = {**_DYN1, "dyn2": True}  # dyn 2 as the thesis: start/end samples
 _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive window means
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
 DEG = 3.141592653589793 / 180.0
-PROFILE = "cueing.csv"  # shipped recorded-style profile (gyroalign_components/motion_profile/profiles/)
+PROFILE = "cueing.csv"  # shipped recorded-style profile (components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
 # RRW; the FK's coloured error (the shaping state: two resonators in series per axis), its white error in
-# motion and the scale-factor uncertainty per axis frozen from `python -m gyroalign.study --tune` on its tuning
+# motion and the scale-factor uncertainty per axis frozen from `gyroalign study --tune` on its tuning
 # seed pairs (results/estimators.md); measured there: the FK's error at rest (study.fk_rest_error: the FK
 # is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
 # and the bias the static compensation leaves at the rise (study.bias_prior: 128.9 °/h RMS, bias_sigma0)

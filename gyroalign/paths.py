@@ -2,7 +2,7 @@
 
 Shipped data is read through ``importlib.resources`` from the installed packages:
 ``gyroalign_components`` (the model cores, their README, reference results and
-profiles), ``gyroalign.shim`` (the FMU binary's C sources) and
+profiles), ``gyroalign.packaging.shim`` (the FMU binary's C sources), ``gyroalign.cosim`` (the master's C loop) and
 ``gyroalign/calibrations`` (the shipped calibration parameter sets). What the
 tools make goes under a folder the user chooses, by default the current
 directory: ``build/`` (FMUs, SSP archives) and ``results/``.
@@ -23,7 +23,13 @@ def components_dir() -> Path:
 
 
 def shim_dir() -> Path:
-    return package_dir("gyroalign.shim")
+    """The C sources of the FMUs' linux64 binary."""
+    return package_dir("gyroalign.packaging.shim")
+
+
+def loop_source_dir() -> Path:
+    """The C source of the master's inner loop."""
+    return package_dir("gyroalign.cosim")
 
 
 def calibrations_dir() -> Path:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from gyroalign_components.common import ports as _ports
 
-# Data-flow order (Gauss-Seidel order): component name -> its core class (in gyroalign_components/<name>/core.py).
+# Data-flow order (Gauss-Seidel order): component name -> its core class (in components/<name>/core.py).
 COMPONENTS = {
     "motion_profile": "MotionProfile",
     "platform": "Platform",

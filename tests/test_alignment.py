@@ -4,8 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from gyroalign import alignment, calibration, chain, static_calibration
+from gyroalign import calibration
+from gyroalign.cosim import chain
 from gyroalign.scoring import RAD_TO_DEG
+from gyroalign.thesis import alignment, static_calibration
 
 QUIET = dict(arw=[0.0] * 3, bias_instability=[0.0] * 3, rrw=[0.0] * 3, emi_amplitude=[0.0] * 3, temp_coeff=[0.0] * 3,
              bias_repeatability=[0.0] * 3)
@@ -115,3 +117,22 @@ def test_align_and_calibrate_commands_write_sets_the_compensator_reads(tmp_path,
     assert np.array_equal(c.p["align_matrix"], params["align_matrix"]) and c.static.bias == list(params["bias_offline"])
     full = calibration.read(tmp_path / "f.ssv")["compensator"]["align_matrix"]
     assert np.max(np.abs(np.linalg.inv(full) - alignment.true_K())) < 5e-3  # 12 s runs: a coarse fit
+
+
+@pytest.mark.parametrize("command", [["calibrate", "--seeds", "1001-1002", "--stop-time", "2"],
+                                     ["align", "--stop-time", "6"]])
+def test_calibrations_go_where_the_user_says_and_the_shipped_ones_stay(tmp_path, command):
+    """align and calibrate write into --output (default ./calibrations), never the shipped files unless
+    --replace-shipped."""
+    import subprocess
+    import sys
+
+    shipped = {p: p.read_bytes() for p in calibration.DIR.glob("*.ssv")}
+    r = subprocess.run([sys.executable, "-m", "gyroalign", *command], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    written = sorted(p.name for p in (tmp_path / "calibrations").glob("*.ssv"))
+    assert written == (["static_offline.ssv"] if command[0] == "calibrate" else
+                       ["alignment_full.ssv", "alignment_mounting.ssv"])
+    assert {p: p.read_bytes() for p in calibration.DIR.glob("*.ssv")} == shipped
+    assert "replaced the shipped" not in r.stderr

@@ -12,10 +12,12 @@ import pandas as pd
 import pytest
 from dask.distributed import Client, WorkerPlugin
 
-from gyroalign import batch, build, cli, master
+from gyroalign import batch, cli
+from gyroalign.cosim import master
+from gyroalign.packaging import build
 
 T = 6.0  # s: 1 s of scored motion after the 5 s rest
-SCORES = [f"{e}.{s}.{a}" for e in batch.ESTIMATES for s in batch.STATS for a in ("roll", "pitch", "yaw")]
+SCORES = batch.SCORE_COLUMNS
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +39,7 @@ def test_a_two_worker_batch_equals_serial_runs_bit_for_bit(pitch, tmp_path):
     signals = ["fuzzy_ekf.att_est[2]", "gyro.volts[1]"]
     table = batch.run(runs, tmp_path, signals=signals, workers=2)
     assert list(table["status"]) == ["ok"] * 4
-    assert table["ekf.rms.pitch"].nunique() == 4  # parameters and seeds reached the FMUs
+    assert table["fuzzy_ekf.att_est.rms.pitch [deg]"].nunique() == 4  # parameters and seeds reached the FMUs
     for run, (_, row) in zip(runs, table.iterrows()):
         serial = master.simulate(pitch, stop_time=T, parameters=dict(run.values), progress=False)
         assert [row[c] for c in SCORES] == list(batch.score_row(serial).values())
@@ -286,3 +288,21 @@ def test_an_interrupted_sweep_says_how_to_resume_and_the_rerun_runs_the_rest(pit
     assert "2 runs, 1 of them done already" in capsys.readouterr().out
     keys = [json.loads(line)["key"] for line in (tmp_path / batch.JOURNAL).read_text().splitlines()]
     assert len(first) == 1 and keys[:1] == first and len(keys) == 2 and keys[1] != first[0]
+
+
+def test_sweep_crosses_the_set_lists_by_default_and_zips_them_when_asked(pitch):
+    """Two lists of 2 and 2 seeds: 8 runs crossed (the default, as the help says), 4 with --zip; lists of 3
+    and 2 cross to 6 (zipped they are refused as unequal)."""
+    sets = ["--set", "gyro.arw[*]=0.001,0.003", "--set", "compensator.lowpass=0,1"]
+
+    def count(*extra):
+        args = cli.parser().parse_args(["sweep", str(pitch), *sets, "--seeds", "1-2", "-o", "x", *extra])
+        return len(cli.sweep_runs(args))
+
+    assert (count(), count("--grid"), count("--zip")) == (8, 8, 4)
+    text = cli.parser()._subparsers._group_actions[0].choices["sweep"].format_help()
+    assert re.search(r"--grid\s+cross the --set lists \(default\)", text)
+    sets[1] = "gyro.arw[*]=0.001,0.002,0.003"
+    assert count() == 12
+    with pytest.raises(batch.BatchError, match="unequal length"):
+        count("--zip")

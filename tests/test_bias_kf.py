@@ -1,4 +1,4 @@
-"""The bias-augmented filters of the estimator FMU (gyroalign_components/fuzzy_ekf/bias_kf.py)."""
+"""The bias-augmented filters of the estimator FMU (components/fuzzy_ekf/bias_kf.py)."""
 from __future__ import annotations
 
 import math

@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from gyroalign import bridge, build, system, validate
+from gyroalign import system
+from gyroalign.packaging import bridge, build
+from gyroalign.validation import validate
 
 HERE = Path(__file__).parent
 NAMES = list(system.COMPONENTS)

@@ -1,4 +1,4 @@
-"""The shipped recorded-style profile (gyroalign_components/motion_profile/profiles/cueing.csv)."""
+"""The shipped recorded-style profile (components/motion_profile/profiles/cueing.csv)."""
 from __future__ import annotations
 
 import importlib.util

@@ -2,7 +2,9 @@
 import numpy as np
 import pytest
 
-from gyroalign import alignment, chain, chapter4, experiments, scoring, ssp_build
+from gyroalign import experiments, scoring, ssv
+from gyroalign.cosim import chain
+from gyroalign.thesis import alignment, chapter4
 
 
 def test_every_thesis_figure_4_1_to_4_13_has_an_experiment_and_a_plot():
@@ -22,7 +24,7 @@ def test_experiment_parameters_are_valid_core_parameters(name):
     for comp, values in e.params.items():
         for k, v in values.items():
             assert np.array_equal(cores[comp].p[k], v), (comp, k)
-        assert ssp_build.scalar_parameters(comp, values)  # and they map to FMU scalar names
+        assert ssv.scalar_parameters(comp, values)  # and they map to FMU scalar names
 
 
 def test_the_stages_switch_the_compensations_in_the_thesis_order():

@@ -1,4 +1,4 @@
-"""Fault injection generated from the port declarations (gyroalign/faults.py): every parameter and
+"""Fault injection generated from the port declarations (gyroalign/validation/faults.py): every parameter and
 input of every FMU with NaN, ±Inf, 1e308 and values just outside its range, and the FMI state
 machine. Zero silently accepted values, zero NaN outputs, zero unnamed messages, every rejected
 input recovered bit for bit."""
@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import pytest
 
-from gyroalign import build, faults, system
+from gyroalign import system
+from gyroalign.packaging import build
+from gyroalign.validation import faults
 
 
 @pytest.fixture(scope="module")

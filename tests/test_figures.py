@@ -3,7 +3,10 @@ and the atomic write of the `figures` command."""
 import numpy as np
 import pytest
 
-from gyroalign import build, chain, chapter4, claims, experiments, figures, master, plots, scoring, system
+from gyroalign import experiments, scoring, system
+from gyroalign.cosim import chain, master
+from gyroalign.packaging import build
+from gyroalign.thesis import chapter4, claims, figures, plots
 
 DT = system.DT
 

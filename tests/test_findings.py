@@ -24,7 +24,8 @@ test prints them):
 import numpy as np
 import pytest
 
-from gyroalign import chain, experiments, scoring
+from gyroalign import experiments, scoring
+from gyroalign.cosim import chain
 
 STOP = 60.0
 SEEDS = [(1, 0), (2, 1), (3, 2)]  # (gyro seed, platform seed); the first are the defaults
@@ -44,7 +45,7 @@ RUNS = {  # name -> (experiment, compensator overrides)
 
 # the chain as we run it (results/README.md "improved" choices, without the alignment): static
 # compensation online where the experiment compensates, the start windows skipped, FK of the encoders;
-# the literal runs' verdicts are gyroalign/figures.py's
+# the literal runs' verdicts are gyroalign/thesis/figures.py's
 OURS = {"compensator": {"dyn_skip": 2, "align_matrix": np.eye(3)}, "platform": {"fk_source": "encoders"}}
 
 

@@ -18,8 +18,8 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from gyroalign import bridge, fmu_build
-from gyroalign.validate import FmuRunner, run_core, run_fmu
+from gyroalign.packaging import bridge, fmu_build
+from gyroalign.validation.validate import FmuRunner, run_core, run_fmu
 from gyroalign_components.common.fmu_adapter import INIT_ERROR
 
 HERE = Path(__file__).parent
@@ -35,7 +35,7 @@ FMI2_CS_FUNCTIONS = (  # FMI 2.0 §2.1 (common) and §4.2 (co-simulation)
 
 
 def _toy_source(root: Path, name: str, gain_power: int) -> Path:
-    """A gyroalign_components/-like tree holding the toy core as component ``name``;
+    """A components/-like tree holding the toy core as component ``name``;
     ``gain_power`` changes the code (y uses gain**gain_power) so two toys differ."""
     src = HERE.parent / "gyroalign_components"
     (root / "common").mkdir(parents=True)

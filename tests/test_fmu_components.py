@@ -15,8 +15,10 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from gyroalign import bridge, build, docs, fmu_build, system, validate
-from gyroalign.validate import FmuRunner, run_core, run_fmu
+from gyroalign import system
+from gyroalign.packaging import bridge, build, docs, fmu_build
+from gyroalign.validation import validate
+from gyroalign.validation.validate import FmuRunner, run_core, run_fmu
 
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
 NAMES = list(system.COMPONENTS)

@@ -14,7 +14,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from gyroalign import build, calibration, ssp_build, ssp_system
+from gyroalign import calibration
+from gyroalign.cosim import ssp_system
+from gyroalign.packaging import build, ssp_build
 
 
 def gyroalign(cwd, *args) -> subprocess.CompletedProcess:
@@ -36,7 +38,7 @@ def outcomes(cwd, tag) -> dict:
     sweep = pd.read_csv(cwd / f"sweep_{tag}" / "runs.csv")
     fig = subprocess.run([sys.executable, "-c", FIGURE_RUNS], cwd=cwd, capture_output=True, text=True, check=True)
     return {"simulate": table[[c for c in table.columns if c.startswith("compensator.att_gyro")]].iloc[-1].to_numpy(),
-            "sweep": sweep[[c for c in sweep.columns if c.startswith("gyro.rms")]].iloc[0].to_numpy(),
+            "sweep": sweep[[c for c in sweep.columns if c.startswith("compensator.att_gyro.rms")]].iloc[0].to_numpy(),
             "figures": np.array(json.loads(fig.stdout)), "said": sim.stderr + fig.stderr}
 
 

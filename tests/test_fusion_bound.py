@@ -1,4 +1,4 @@
-"""The LTI fusion floor (gyroalign/fusion_bound.py) on errors whose best fusion is known."""
+"""The LTI fusion floor (gyroalign/study/fusion_bound.py) on errors whose best fusion is known."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from gyroalign import fusion_bound
+from gyroalign.study import fusion_bound
 
 T, N = 0.01, 6000
 

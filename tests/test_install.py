@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gyroalign import validate
+from gyroalign.validation import validate
 
 ROOT = Path(__file__).resolve().parent.parent
 

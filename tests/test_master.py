@@ -7,7 +7,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from gyroalign import build, chain, experiments, master, system
+from gyroalign import experiments, system
+from gyroalign.cosim import chain, master
+from gyroalign.packaging import build
 
 T_AGREE = 15.0  # s: rest (5 s), smooth start, four 3-s windows of dynamic compensation
 
@@ -228,7 +230,7 @@ def test_the_c_loop_equals_the_python_loop(ssp_dir, monkeypatch, name):
     """The master's inner loop in C (native_loop) and in Python give the same bits, and a run that fails
     (the heave drives the plate into the base: pos_cmd z <= 0 is refused) fails at the same step with
     the same message."""
-    from gyroalign import native_loop, stepping
+    from gyroalign.cosim import native_loop, stepping
 
     assert native_loop.library() is not None  # the suite has a C compiler
     run = stepping.run
@@ -271,7 +273,7 @@ def test_a_streamed_run_equals_the_kept_one_and_holds_a_chunk(ssp_dir, tmp_path)
 POOL_SCRIPT = r'''
 import multiprocessing, os, sys, threading, zipfile
 import numpy as np
-from gyroalign import master
+from gyroalign.cosim import master
 
 ssp = sys.argv[1]
 same = lambda x, y: all(np.array_equal(x[f], y[f]) for f in x.dtype.names)

@@ -11,7 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from gyroalign import build, validate
+from gyroalign.packaging import build
+from gyroalign.validation import validate
 
 FOUND = "import numpy._core._multiarray_umath as m; print(' '.join(f for f in m.__cpu_dispatch__ " \
         "if m.__cpu_features__.get(f)))"

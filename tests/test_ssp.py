@@ -7,7 +7,8 @@ import pytest
 import xmlschema
 from fmpy import read_model_description
 
-from gyroalign import build, calibration, experiments, ssp_build, system
+from gyroalign import calibration, experiments, system
+from gyroalign.packaging import build, ssp_build
 
 SCHEMA = Path(fmpy.__file__).parent / "ssp" / "schema"
 

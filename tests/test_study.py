@@ -1,4 +1,4 @@
-"""The estimator study in a reduced mode (gyroalign/study.py): one seed pair no tuning used, two
+"""The estimator study in a reduced mode (gyroalign/study/estimators.py): one seed pair no tuning used, two
 non-periodic motions, 30 s through the chain (the co-simulation's cores, bit for bit)."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from gyroalign import study
+from gyroalign.study import estimators as study
 
 SEEDS = (1, 0)  # neither a tuning nor an evaluation pair
 assert SEEDS not in study.TUNE_SEEDS + study.EVAL_SEEDS
@@ -110,10 +110,12 @@ def test_the_run_cache_is_keyed_by_the_tunings_and_covers_every_module_the_runs_
     assert study.cache_dir() == first
     monkeypatch.setitem(study.peers.TUNED["madgwick"], "gain", 0.02)
     assert study.cache_dir() != first
-    code = ("import sys, gyroalign.study, gyroalign.master; "
+    code = ("import sys, gyroalign.study.estimators, gyroalign.cosim.master; "
             "print(' '.join(m for m in sys.modules if m.startswith('gyroalign.')))")
     imported = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert {m.split(".")[1] for m in imported.split()} - set(study.RUN_MODULES) == {"study", "progress", "shim"}
+    modules = {m.removeprefix("gyroalign.") for m in imported.split()}
+    packages = {"cosim", "packaging", "study", "thesis", "packaging.shim"}
+    assert modules - set(study.RUN_MODULES) - packages == {"study.estimators", "progress"}
 
 
 def test_coordinate_search_with_a_bound_keeps_an_axis_that_the_picks_together_put_over_it():

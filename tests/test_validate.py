@@ -8,9 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from gyroalign import fmu_build, system, validate
+from gyroalign import system
+from gyroalign.packaging import fmu_build
+from gyroalign.validation import validate
 
-# (component, file under gyroalign_components/, text, the same with one number changed)
+# (component, file under components/, text, the same with one number changed)
 MUTATIONS = [
     ("motion_profile", "motion_profile/core.py", "(10.0 + s * (-15.0 + 6.0 * s))", "(10.0 + s * (-15.0 + 6.1 * s))"),
     ("platform", "platform/transmission.py", "inv_dt = 1.0 / self.dt", "inv_dt = 1.001 / self.dt"),

@@ -1,0 +1,1 @@
+"""The estimator study: our filters against peers and an oracle on many motions and seeds."""

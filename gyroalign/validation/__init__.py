@@ -1,0 +1,1 @@
+"""Component-wise validation against the shipped references, and fault injection."""

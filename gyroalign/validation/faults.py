@@ -1,0 +1,343 @@
+"""Fault injection: every bad value a parameter file or a host can give, generated from PORTS.
+
+Cases per FMU (each in a fresh instance, through fmpy, one worker process per FMU):
+
+- parameter: every scalar parameter × {NaN, ±Inf, 0, −1, 1e308, just below min, just above max}
+  (Booleans × {2, −1}; Strings × {'%s%s%s%n', 'no such value'}). Expected: fmi2Error from
+  fmi2ExitInitializationMode naming the variable when the value is outside the port's range;
+  a value inside it initialises (or fails a derived condition with a message naming it).
+- input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step 10 of a
+  run driven by the component's reference inputs. Expected: fmi2Discard naming the input; then
+  the good input of step 10 again: the rest of the run equals the undisturbed run bit for bit.
+- state: the FMI 2.0 state machine (set a fixed parameter after initialisation, set an output,
+  doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h = T/2, h not a
+  multiple of T, h = 2T equal to two steps of T).
+
+Every case also checks that no output is ever NaN or infinite. ``python -m gyroalign faults``
+writes the table (results/faults.md).
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gyroalign import system
+from gyroalign.validation import validate
+
+STEPS, BAD_STEP = 20, 10  # steps per run; the step whose input is bad
+STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+@dataclass
+class Case:
+    component: str
+    kind: str  # parameter | input | state
+    variable: str  # FMI name (or the state-machine case)
+    value: object  # the value set (as JSON: a float, int or str; non-finite floats as text)
+    expect: str  # error | discard | ok | ok-or-named-error
+    status: str = ""
+    message: str = ""
+    finite: bool = True
+    recovered: bool | None = None  # input cases: the run after the bad input equals the undisturbed one
+
+    @property
+    def passed(self) -> bool:
+        named = self.variable.split("[")[0] in self.message or self.kind == "state"
+        if self.expect == "error":
+            ok = self.status == "Error" and named
+        elif self.expect == "discard":
+            ok = self.status == "Discard" and named and self.recovered is True
+        elif self.expect == "ok":
+            ok = self.status == "OK"
+        else:  # a valid value: initialises, or a derived condition names the variable
+            ok = self.status == "OK" or (self.status == "Error" and named)
+        return ok and self.finite
+
+
+def _encode(x):
+    return repr(x) if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def _decode(x):
+    return float(x) if x in ("nan", "inf", "-inf") else x
+
+
+def _beyond(p, i: int, values: list) -> list:
+    """``values`` and, for each bound of element ``i`` of port ``p``, the float just beyond it."""
+    lo, hi = p.bounds(i)
+    return values + ([] if lo is None else [math.nextafter(float(lo), -math.inf)]) + \
+        ([] if hi is None else [math.nextafter(float(hi), math.inf)])
+
+
+def _elements(name: str, causality: str):
+    """(port, element index, FMI name) of every element of component ``name``'s ports of ``causality``."""
+    for p in system.core_class(name).PORTS:
+        if p.causality == causality:
+            for i, n in enumerate(p.scalar_names()):
+                yield p, i, n
+
+
+def parameter_cases(name: str) -> list[Case]:
+    """The parameter cases of component ``name``, from its PORTS."""
+    out = []
+    for p, i, n in _elements(name, "parameter"):
+        if p.type == "Boolean":
+            out += [Case(name, "parameter", n, v, "error") for v in (2, -1)]
+            continue
+        if p.type == "String":
+            out += [Case(name, "parameter", n, v, "ok-or-named-error") for v in ("%s%s%s%n", "no such value")]
+            continue
+        lo, hi = p.bounds(i)
+        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
+        if p.type == "Integer":
+            values = [v for v in values if math.isfinite(v)]
+            values = sorted({int(math.floor(v)) if v != 1e308 else 2**31 - 1 for v in values}
+                            | ({int(lo) - 1} if lo is not None else set()) | ({int(hi) + 1} if hi is not None
+                                                                               else set()))
+            values = [v for v in values if -2**31 <= v < 2**31]
+        for v in values:
+            expect = "ok-or-named-error" if p.contains(v, i) else "error"
+            out.append(Case(name, "parameter", n, _encode(float(v) if p.type == "Real" else v), expect))
+    return out
+
+
+def input_cases(name: str) -> list[Case]:
+    """The input cases of component ``name``: every element beyond its range and non-finite."""
+    out = []
+    for p, i, n in _elements(name, "input"):
+        if p.type == "Boolean":
+            out += [Case(name, "input", n, v, "discard") for v in (2, -1, 7)]
+            continue
+        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 1e308])
+        out += [Case(name, "input", n, _encode(float(v)), "discard") for v in values]
+    return out
+
+
+STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
+               "h = 0", "h < 0", "h = T/2", "h = 1.5 T", "h = 2 T equals two steps")
+
+
+def state_cases(name: str) -> list[Case]:
+    return [Case(name, "state", c, None, "ok" if c.startswith("h = 2 T") else "error") for c in STATE_CASES]
+
+
+def cases(name: str) -> list[Case]:
+    return parameter_cases(name) + input_cases(name) + state_cases(name)
+
+
+# -- running (in a worker process: fmpy raises on an error status, so each call is checked) --------------
+class _Run:
+    """One FMU instance in fmpy with the reference's parameters and inputs, collecting messages."""
+
+    def __init__(self, fmu: Path, name: str, unzip_dir: Path):
+        self.name, self.cls = name, system.core_class(name)
+        self.ref = validate.read_reference(validate.reference_path(name), self.cls)
+        self.messages: list[tuple[int, str]] = []
+        self.runner = validate.FmuRunner(fmu, logger=self._log, unzip_dir=unzip_dir)
+        self.ins, self.outs = self.runner.groups(self.cls.input_names()), self.runner.groups(self.cls.output_names())
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((status, message.decode(errors="replace").replace("%%", "%")))  # escaped as a format
+
+    def call(self, f, *args) -> str:
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            f(*args)
+            return "OK"
+        except FMICallException as e:
+            return STATUS[e.status]
+
+    def message(self) -> str:
+        worst = [m for s, m in self.messages if s >= 1]
+        return worst[-1] if worst else ""
+
+    def init(self, extra: dict | None = None) -> str:
+        fmu = self.runner.fmu
+        params = {**validate.scalar_params(self.name, validate.reference_params(self.name)), **(extra or {})}
+        s = self.call(fmu.setupExperiment, None, 0.0)
+        s = s if s != "OK" else self.call(fmu.enterInitializationMode)
+        if s == "OK":
+            for n, x in params.items():
+                v = self.runner.vars[n]
+                s = self.call(getattr(fmu, f"set{v.type}"), [v.valueReference], [x])
+                if s != "OK":
+                    return s
+            s = self.call(fmu.exitInitializationMode)
+        return s
+
+    def outputs(self) -> np.ndarray:
+        y = np.empty(len(self.cls.output_names()))
+        self.runner.get(self.outs, y)
+        return y
+
+    def step(self, k: int, u=None, h: float | None = None) -> str:
+        s = self.call(self.runner.set, self.ins, self.ref.u[k] if u is None else u)
+        return s if s != "OK" else self.call(self.runner.fmu.doStep, k * system.DT, system.DT if h is None else h)
+
+    def free(self):
+        self.runner.fmu.freeInstance()
+
+
+def _undisturbed(fmu, name, unzip) -> np.ndarray:
+    r = _Run(fmu, name, unzip)
+    r.init()
+    y = []
+    for k in range(STEPS):
+        r.step(k)
+        y.append(r.outputs())
+    r.free()
+    return np.array(y)
+
+
+def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
+    """Run one case in a fresh instance and fill in its outcome."""
+    r = _Run(fmu, c.component, unzip)
+    value = _decode(c.value)
+    try:
+        if c.kind == "parameter":
+            c.status = r.init({c.variable: value})
+            if c.status == "OK":
+                ys = []
+                for k in range(3):
+                    r.step(k)
+                    ys.append(r.outputs())
+                c.finite = bool(np.isfinite(ys).all())
+        elif c.kind == "input":
+            r.init()
+            ys = []
+            for k in range(STEPS):
+                if k == BAD_STEP:  # the good row, then the bad element as the host would set it (raw)
+                    r.runner.set(r.ins, r.ref.u[k])
+                    v = r.runner.vars[c.variable]
+                    getattr(r.runner.fmu, f"set{v.type}")([v.valueReference], [value])
+                    c.status = r.call(r.runner.fmu.doStep, k * system.DT, system.DT)
+                    c.finite = bool(np.isfinite(r.outputs()).all())
+                r.step(k)
+                ys.append(r.outputs())
+            c.recovered = bool(np.array_equal(np.array(ys), clean))
+            c.finite = c.finite and bool(np.isfinite(ys).all())
+        else:
+            c.status = _state_case(r, c.variable, clean)
+        c.message = r.message() if c.status != "OK" else ""
+    finally:
+        r.free()
+    return c
+
+
+def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
+    fmu = r.runner.fmu
+    if case == "doStep before init":
+        r.call(fmu.setupExperiment, None, 0.0)
+        return r.step(0)
+    r.init()
+    if case == "set fixed parameter after init":
+        p = next(p for p in r.cls.PORTS if p.causality == "parameter" and p.type == "Real")
+        return r.call(fmu.setReal, [r.runner.vars[p.scalar_names()[0]].valueReference], [1.0])
+    if case == "set output":
+        n = r.cls.output_names()[0]
+        v = r.runner.vars[n]
+        return r.call(getattr(fmu, f"set{v.type}"), [v.valueReference], [1 if v.type != "Real" else 1.0])
+    if case == "doStep after terminate":
+        r.step(0)
+        r.call(fmu.terminate)
+        return r.step(1)
+    h = {"h = 0": 0.0, "h < 0": -system.DT, "h = T/2": system.DT / 2, "h = 1.5 T": 1.5 * system.DT}.get(case)
+    if h is not None:
+        return r.step(0, h=h)
+    # h = 2 T: one communication step of two samples equals two steps of one (inputs held)
+    s0 = r.step(0)
+    r.runner.set(r.ins, r.ref.u[1])
+    s1 = r.call(fmu.doStep, system.DT, 2 * system.DT)
+    y = r.outputs()
+    q = _Run(Path(r.runner.fmu.unzipDirectory), r.name, Path(r.runner.fmu.unzipDirectory))
+    try:
+        q.init()
+        q.step(0)
+        q.step(1)
+        q.step(2, u=r.ref.u[1])
+        same = np.array_equal(y, q.outputs())
+    finally:
+        q.free()
+    return "OK" if (s0, s1, same) == ("OK", "OK", True) else f"two samples differ from 2 steps ({s0}, {s1})"
+
+
+def worker(name: str, fmu: str, out: str) -> None:
+    """Run every case of component ``name`` on ``fmu``; the rows as JSON to ``out``."""
+    from fmpy import extract
+
+    unzip = Path(extract(fmu))
+    clean = _undisturbed(Path(fmu), name, unzip)
+    rows = [asdict(run_case(c, Path(fmu), unzip, clean)) for c in cases(name)]
+    Path(out).write_text(json.dumps(rows))
+
+
+def run(fmu_dir: Path, names=None, work: Path | None = None, report=print) -> list[Case]:
+    """Every case of every component (default: all five), one worker process per FMU, in parallel,
+    on a private copy of each FMU (rebuilt first if it is stale or missing, as validate does)."""
+    import shutil
+    import tempfile
+
+    names = list(names or system.COMPONENTS)
+    with tempfile.TemporaryDirectory(dir=work) as tmp:
+        jobs = {}
+        for n in names:
+            out = Path(tmp) / f"{n}.json"
+            fmu = Path(tmp) / f"{system.COMPONENTS[n]}.fmu"
+            shutil.copy2(validate.ensure_current(Path(fmu_dir) / fmu.name, n, report), fmu)
+            code = f"from gyroalign.faults import worker; worker({n!r}, {str(fmu)!r}, {str(out)!r})"
+            jobs[n] = (subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True), out)
+        rows = []
+        for n, (proc, out) in jobs.items():
+            _, err = proc.communicate()
+            if proc.returncode != 0 or not out.exists():
+                rows.append(Case(n, "worker", "(process)", None, "ok", status=f"exit {proc.returncode}",
+                                 message=err.strip().splitlines()[-1] if err.strip() else ""))
+                continue
+            rows += [Case(**r) for r in json.loads(out.read_text())]
+    return rows
+
+
+def report(rows: list[Case]) -> str:
+    """results/faults.md: a summary per FMU and kind, then every case that failed (or all of them)."""
+    lines = ["# Fault injection", "",
+             "Written by `python -m gyroalign faults` (gyroalign/validation/faults.py): every parameter and input of "
+             "every",
+             "FMU from its port declaration, and the FMI state machine; each case in a fresh instance through",
+             "fmpy. A case passes when a bad value gets the expected status (parameter: fmi2Error at",
+             "initialisation; input: fmi2Discard, then the run continues bit for bit as if the bad input had",
+             "never come), the message names the variable, and no output is ever NaN or infinite.", "",
+             "| FMU | kind | cases | passed | silently accepted | NaN/Inf out | unnamed messages | not recovered |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n in dict.fromkeys(r.component for r in rows):
+        for kind in ("parameter", "input", "state", "worker"):
+            rs = [r for r in rows if r.component == n and r.kind == kind]
+            if not rs:
+                continue
+            silent = sum(r.expect in ("error", "discard") and r.status == "OK" for r in rs)
+            nan = sum(not r.finite for r in rs)
+            unnamed = sum(r.status not in ("OK", "") and r.kind != "state"
+                          and r.variable.split("[")[0] not in r.message for r in rs)
+            lost = sum(r.recovered is False for r in rs)
+            lines.append(f"| {system.COMPONENTS.get(n, n)} | {kind} | {len(rs)} | {sum(r.passed for r in rs)} | "
+                         f"{silent} | {nan} | {unnamed} | {lost} |")
+    bad = [r for r in rows if not r.passed]
+    lines += ["", f"## Cases that did not pass: {len(bad)}", ""]
+    if bad:
+        lines += ["| FMU | kind | variable | value | expected | status | finite | recovered | message |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {r.component} | {r.kind} | `{r.variable}` | `{r.value}` | {r.expect} | {r.status} | {r.finite} "
+                  f"| {r.recovered} | {r.message[:160].replace('|', '/')} |" for r in bad]
+    lines += ["", "## Sample messages", ""]
+    for n in dict.fromkeys(r.component for r in rows):
+        for kind in ("parameter", "input", "state"):
+            r = next((r for r in rows if r.component == n and r.kind == kind and r.message), None)
+            if r:
+                lines.append(f"- {system.COMPONENTS[n]}, `{r.variable}` = `{r.value}`: {r.status}: {r.message[:200]}")
+    return "\n".join(lines) + "\n"
