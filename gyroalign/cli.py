@@ -41,6 +41,28 @@ def cmd_validate(sub) -> None:
     p.set_defaults(func=run)
 
 
+def cmd_reference(sub) -> None:
+    """reference: a component's reference as plain CSV files and the fmpy command that reproduces it."""
+    from gyroalign import system
+    from gyroalign.validation import validate
+
+    p = sub.add_parser("reference", help="write a component's reference as plain <name>_<experiment>_in.csv and "
+                       "_out.csv and print the `fmpy simulate` command that reproduces it")
+    p.add_argument("component", choices=list(system.COMPONENTS))
+    p.add_argument("--experiment", choices=validate.REFERENCE_EXPERIMENTS, default=validate.REFERENCE_EXPERIMENT)
+    p.add_argument("--output", "-o", type=Path, default=Path("."), help="folder (default: here)")
+
+    def run(args) -> int:
+        for f in validate.write_plain(args.component, args.experiment, args.output):
+            print(f"wrote {f}")
+        fmu = BUILD_FMUS / f"{system.COMPONENTS[args.component]}.fmu"
+        print(f"reproduce it ({fmu} from `gyroalign build`):")
+        print(f"  {validate.fmpy_command(args.component, fmu, args.experiment, args.output)}")
+        return 0
+
+    p.set_defaults(func=run)
+
+
 def cmd_simulate(sub) -> None:
     """simulate: co-simulate a scenario (experiment name or .ssp) and write a CSV."""
     from gyroalign import experiments
@@ -366,8 +388,8 @@ def cmd_study(sub) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [cmd_build, cmd_docs, cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate,
-            cmd_align, cmd_faults, cmd_study]
+COMMANDS = [cmd_build, cmd_docs, cmd_validate, cmd_reference, cmd_simulate, cmd_sweep, cmd_figures, cmd_main,
+            cmd_calibrate, cmd_align, cmd_faults, cmd_study]
 
 
 def parser() -> argparse.ArgumentParser:

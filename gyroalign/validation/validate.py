@@ -111,6 +111,32 @@ def read_reference(path: Path, core_class) -> Reference:
     return Reference(data[:, 0], data[:, 1 : 1 + len(ins)], data[:, 1 + len(ins) :], ins, outs)
 
 
+def write_plain(name: str, experiment: str = REFERENCE_EXPERIMENT, folder: Path = Path(".")) -> tuple[Path, Path]:
+    """The reference of component ``name`` as two plain CSV files any tool reads as they are:
+    ``<name>_<experiment>_in.csv`` (time and the inputs by FMI name: an fmpy input file) and
+    ``<name>_<experiment>_out.csv`` (time and the outputs)."""
+    ref = read_reference(reference_path(name, experiment), system.core_class(name))
+    folder = Path(folder)
+    paths = folder / f"{name}_{experiment}_in.csv", folder / f"{name}_{experiment}_out.csv"
+    for path, names, values in zip(paths, (ref.input_names, ref.output_names), (ref.u, ref.y)):
+        with replacing(path) as tmp:
+            np.savetxt(tmp, np.column_stack([ref.time, values]), fmt="%.17g", delimiter=",",
+                       header=",".join(["time", *names]), comments="")
+    return paths
+
+
+def fmpy_command(name: str, fmu: Path, experiment: str = REFERENCE_EXPERIMENT, folder: Path = Path(".")) -> str:
+    """The ``fmpy simulate`` command that reproduces the reference ``write_plain`` wrote into ``folder``
+    (its inputs as the input file, the experiment's parameters as start values, a 10 ms output interval:
+    without it fmpy picks its own)."""
+    starts = " ".join(f"{n} {x}" for n, x in scalar_params(name, reference_params(name, experiment)).items())
+    inputs = f" --input-file {Path(folder) / f'{name}_{experiment}_in.csv'}" if system.core_class(name).input_names() \
+        else ""
+    return (f"fmpy simulate {fmu}{inputs} --output-interval {system.DT!r} --stop-time {REFERENCE_STOP_TIME!r}"
+            + (f" --start-values {starts}" if starts else "")
+            + f" --output-file {Path(folder) / f'{name}_{experiment}_fmpy.csv'}")
+
+
 # -- running ---------------------------------------------------------------------------
 def run_core(core_class, u: np.ndarray, dt: float, params: dict | None = None) -> np.ndarray:
     """Outputs (rows = len(u)) of the bare core driven by input rows ``u``."""
