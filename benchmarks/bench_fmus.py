@@ -1,6 +1,6 @@
 """Per FMU: median cost of one set-inputs / doStep / get-outputs cycle through
 fmpy's FMU2Slave, and through the FMU library's functions called as the
-co-simulation master calls them (gyroalign.master: preallocated arrays, plain
+co-simulation master calls them (gyroalign.cosim.master: preallocated arrays, plain
 addresses), against the bare core's ``step``; the overheads in µs.
 
     python benchmarks/bench_fmus.py [--fmu-dir build/fmus] [--steps 2000]

@@ -1,6 +1,6 @@
 """Where in frequency the attitude errors are: the FK's, bias_kf's (with and without its lines), filterpy's, per band.
 
-Per scenario of gyroalign.study and seed pair, one run of the best chain (as the study's tuning runs it);
+Per scenario of gyroalign.study.estimators and seed pair, one run of the best chain (as the study's tuning runs it);
 the error against the truth from the rise of ``running`` + 5 s (its mean taken out), its periodogram
 summed over bands: the RMS per band, norm over the three axes (°), mean over the pairs. The bands add in
 quadrature to the SD. This is what the resonant shaping state of bias_kf models: after the FK's

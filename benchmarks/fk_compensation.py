@@ -7,7 +7,7 @@ motion, and a compliance (transmission_frequency, 3–5.3 Hz), so the load defle
 acceleration; above the mechanism the plate's structural modes (mode_frequency, 9/5/12 Hz) deflect it by
 −Vᵀα/ω². Platform.fk_backlash (the play operator) and fk_compliance (q − ā/ω²) take the first two out of
 the joints, fk_mode puts the third on the FK's attitude; the best chain has all three with the platform's
-values (experiments.BEST_PLATFORM). Per scenario of gyroalign.study and seed pair, the best chain as the
+values (experiments.BEST_PLATFORM). Per scenario of gyroalign.study.estimators and seed pair, the best chain as the
 study runs it with the FK of the raw encoders, with the play taken out, with the play and the
 transmissions' deflection (last round's FK), with all three, with all three set 20 % off (play and
 frequencies × 0.8 and × 1.2), and with all three and fk_compliance_cutoff 2.5 Hz instead of 5 (less of

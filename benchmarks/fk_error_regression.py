@@ -10,7 +10,7 @@ Three sets of regressors, each with lags 0, 0.03, …, 0.27 s and a constant:
 Differences are backward (causal). First fitted and scored on the same run (an optimistic share), from
 the rise of ``running`` + 5 s; then the FK + gyro fit out of sample: fitted on the other tuning pairs'
 runs of every scenario at once, scored on this one, as RMS(e − ê)/RMS(e) per axis, beside bias_kf's
-RMS/RMS_FK on the same run. Tuning seed pairs of gyroalign.study only (never its evaluation pairs):
+RMS/RMS_FK on the same run. Tuning seed pairs of gyroalign.study.estimators only (never its evaluation pairs):
 BEST_KF was tuned on them too, so its column is in sample for its tuning; the sines and the profile are
 the same motion on every pair (only multisine's phases change), so "out of sample" is new seeds, not new
 motions.

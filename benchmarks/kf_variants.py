@@ -1,6 +1,6 @@
 """BEST_KF against parameter variants of the bias filter, on seed pairs the study never evaluates on.
 
-Per scenario of gyroalign.study and seed pair: one run of the best chain (the monolithic chain, as the
+Per scenario of gyroalign.study.estimators and seed pair: one run of the best chain (the monolithic chain, as the
 study's tuning uses it), the estimator's core re-stepped with experiments.BEST_KF and with each variant
 (BEST_KF with some parameters changed). Prints per scenario the RMS norm (°, mean over the pairs) and
 the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost, Σ over the cases and axes of

@@ -246,6 +246,8 @@ def cmd_main(sub) -> None:
         r = master.simulate(ssp / f"{name}.ssp", output=results / f"{name}.csv")
         fig = next(f for f, (e, _, _) in chapter4.FIGURES.items() if e == name)
         files.atomic_write(results / plots.figure_file(fig), plots.plot(fig, r))
+        print(f"RMS error against the true attitude of this one run of {name} (its own seeds); the tables in "
+              "docs/thesis.md are means over five seed pairs (`gyroalign figures`)")
         print(figures.table_md(chapter4.summary_rows({name: r})))
         print(f"wrote results/{name}.csv and results/{plots.figure_file(fig)}; `python -m gyroalign figures` for all")
         return 0

@@ -5,7 +5,7 @@ accumulates the filtered rates in step 4).
 
 - Static: subtract a bias b_s, either ``offline`` — the mean rate error of a calibration made of
   many rest runs beforehand (§3.2.1, §4.2: "many experiments ... the mean rate error of each gyro ...
-  subtracted"; gyroalign.static_calibration writes it) — or ``online``, the mean of x over this run's
+  subtracted"; gyroalign.thesis.static_calibration writes it) — or ``online``, the mean of x over this run's
   rest window before the motion starts.
 - Dynamic 1 (fig. 3-1): the mean m_n of x over motion window n (N samples, one motion period)
   is the error subtracted during window n + 1 (a moving window).

@@ -2,13 +2,13 @@
 ``fmpy.fmi2.FMU2Slave``, at a fixed communication step.
 
 Per run (all checks before the first step):
-1. read and check the system (gyroalign.ssp_system);
+1. read and check the system (gyroalign.cosim.ssp_system);
 2. instantiate, apply the SSD's parameter bindings, then the chosen ``.ssv``
    and ``parameters`` (hierarchical names ``component.variable``), then enter
    and exit initialisation;
-3. step it (gyroalign.stepping: initial exchange, then Gauss–Seidel or Jacobi);
+3. step it (gyroalign.cosim.stepping: initial exchange, then Gauss–Seidel or Jacobi);
 4. return the recorded connectors as a NumPy structured array, and write them as CSV
-   if asked (gyroalign.result_csv).
+   if asked (gyroalign.cosim.result_csv).
 
 ``System`` keeps a system read and its FMU libraries loaded for many runs; ``simulate`` is one,
 on an idle ``System`` of the same .ssp (path and bytes) when this process has one (the set-up of a

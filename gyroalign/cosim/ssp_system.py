@@ -68,7 +68,7 @@ class StaleBuildWarning(UserWarning):
 
 def resolve_scenario(scenario: str | os.PathLike) -> Path:
     """An experiment name → ./build/ssp/<name>.ssp, built or rebuilt first if it is missing or stale
-    (gyroalign.build.ensure_built); a path → itself (must exist): one in ./build/ssp is rebuilt when
+    (gyroalign.packaging.build.ensure_built); a path → itself (must exist): one in ./build/ssp is rebuilt when
     stale like a name, one elsewhere runs as given, with a StaleBuildWarning if it is one of ours and
     stale."""
     from gyroalign.packaging import build

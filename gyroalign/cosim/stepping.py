@@ -212,7 +212,7 @@ def run(instances, plan, n_steps, dt, master, show_progress, time_grid, native: 
     steppers = connect(instances, plan, n_steps + 1 if sink is None else every + 1, master)
     lib = native_loop.library() if native else None
     loop = PythonLoop(steppers) if lib is None else native_loop.Loop(lib, steppers)
-    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress)
+    bar = progress.bar(total=n_steps, desc="co-simulation", unit="step", enabled=show_progress, piped=False)
     try:
         _raise(loop.initial())
         if sink is not None:

@@ -1,6 +1,6 @@
 """The one build: components → FMUs, the system → SSP archives (``gyroalign build`` and
 ``python build_fmus.py`` both call ``build_system``). A build writes nothing outside its
-folder (gyroalign.docs regenerates the generated parts of tracked files).
+folder (gyroalign.packaging.docs regenerates the generated parts of tracked files).
 
 ``build_system(out)``: ``out/fmus/<Model>.fmu`` for every component (fmu_build.build_fmu, staged
 in ``out/fmu_src``), the SSD and SSV sources generated into ``out/ssp_src`` and packed with the

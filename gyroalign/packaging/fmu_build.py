@@ -5,8 +5,8 @@
    next to a generated slave script ``gyroalign_components_<name>_slave.py`` (module names unique
    per FMU, PythonFMU #228);
 2. pythonfmu's builder builds the FMU (state handling and serialisation on);
-3. the modelDescription is rewritten from the core's PORTS (gyroalign.model_description);
-4. linux64: our loader + bridge replace pythonfmu's binary (gyroalign.bridge); the win64
+3. the modelDescription is rewritten from the core's PORTS (gyroalign.packaging.model_description);
+4. linux64: our loader + bridge replace pythonfmu's binary (gyroalign.packaging.bridge); the win64
    binary is pythonfmu's, unchanged (pythonfmu 0.7.0 ships no darwin64 binary);
 5. the FMU records the hash of the sources it was built from (``source_hash``), so that
    ``validate`` can tell a stale FMU; the FMU is rezipped.

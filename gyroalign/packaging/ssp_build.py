@@ -10,7 +10,7 @@ every SSP tool — OSP libcosim included — binds it at the component).
 ``pack`` zips ``build/ssp/<experiment>.ssp`` = that SSD + the five FMUs + the
 experiment's parameter sets under ``resources/``, and a build record (``BUILD_RECORD``: the
 experiment, the sha256 of the SSD and of each parameter set, each FMU's source hash) by which
-``gyroalign.build.stale`` tells an archive that a build now would not make.
+``gyroalign.packaging.build.stale`` tells an archive that a build now would not make.
 """
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyroalign import system
+from gyroalign import progress, system
 from gyroalign.validation import validate
 
 STEPS, BAD_STEP = 20, 10  # steps per run; the step whose input is bad
@@ -291,10 +291,10 @@ def run(fmu_dir: Path, names=None, work: Path | None = None, report=print) -> li
             out = Path(tmp) / f"{n}.json"
             fmu = Path(tmp) / f"{system.COMPONENTS[n]}.fmu"
             shutil.copy2(validate.ensure_current(Path(fmu_dir) / fmu.name, n, report), fmu)
-            code = f"from gyroalign.faults import worker; worker({n!r}, {str(fmu)!r}, {str(out)!r})"
+            code = f"from gyroalign.validation.faults import worker; worker({n!r}, {str(fmu)!r}, {str(out)!r})"
             jobs[n] = (subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True), out)
         rows = []
-        for n, (proc, out) in jobs.items():
+        for n, (proc, out) in progress.bar(jobs.items(), total=len(jobs), desc="faults", unit="component"):
             _, err = proc.communicate()
             if proc.returncode != 0 or not out.exists():
                 rows.append(Case(n, "worker", "(process)", None, "ok", status=f"exit {proc.returncode}",

@@ -10,7 +10,7 @@ row per communication point t_k = k·dt: ``time``, the component's inputs u_k
 y(t_k) (row 0: after initialisation), written with 17 significant digits so
 every double round-trips exactly (gzip, no timestamp, no file name: the same bytes for the
 same numbers). The inputs are recorded from the monolithic chain
-(``gyroalign.chain.run_chain``), i.e. what the upstream cores feed the
+(``gyroalign.cosim.chain.run_chain``), i.e. what the upstream cores feed the
 component; the FMU gets that experiment's parameter values too.
 
 "Validated" means: every output of the FMU, run alone on this machine, is identical to its reference or

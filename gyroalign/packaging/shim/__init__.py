@@ -1,1 +1,1 @@
-"""The C sources of the FMUs' linux64 binary (compiled by gyroalign.fmu_build)."""
+"""The C sources of the FMUs' linux64 binary (compiled by gyroalign.packaging.fmu_build)."""
