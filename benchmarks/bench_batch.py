@@ -47,6 +47,7 @@ import time
 from pathlib import Path
 
 from gyroalign import batch
+from gyroalign.batch import engine, worker
 from gyroalign.cosim import master
 from gyroalign.packaging import build
 
@@ -179,7 +180,7 @@ def speed() -> str:
 def plain_run(run, n: int = 1) -> float:
     """Wall s of ``n`` × ``batch.execute(run)`` in this plain process: what a worker does in a batch
     of n runs (the system loaded by the first call, which is not timed)."""
-    batch._system(run)
+    worker._system(run)
     t = time.perf_counter()
     for _ in range(n):
         batch.execute(run)
@@ -196,7 +197,7 @@ def ceiling(pool, task, *args) -> float:
 
 def preload(run) -> None:
     """Load ``run``'s system in this worker (what its first run would pay)."""
-    batch._system(run)
+    worker._system(run)
 
 
 def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
@@ -208,7 +209,7 @@ def throughput(ssp: Path, stop_time: float, runs: int, repeat: int) -> None:
           "batch.CLUSTER_CONFIG, on 2 with Dask's defaults (plus our retries) and on 2 with the defaults but the "
           "profiler (last session's settings), in alternating order, each on a LocalCluster of its own, the only "
           "one alive, its workers' systems loaded before the batch:")
-    retries = {"distributed.scheduler.allowed-failures": batch.RETRIES}
+    retries = {"distributed.scheduler.allowed-failures": engine.RETRIES}
     setups = {"1": (1, None), "2": (2, None), "2 dask": (2, retries),
               "2 no profiler": (2, {**retries, "distributed.worker.profile.enabled": False})}
     thr, share, per_cpu, per_run, other, idle, loop = ({k: [] for k in setups} for _ in range(7))

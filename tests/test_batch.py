@@ -13,6 +13,7 @@ import pytest
 from dask.distributed import Client, WorkerPlugin
 
 from gyroalign import batch, cli
+from gyroalign.batch import engine
 from gyroalign.cosim import master
 from gyroalign.packaging import build
 
@@ -124,7 +125,7 @@ def test_a_worker_killed_mid_run_fails_that_run_only_and_a_rerun_completes_it(pi
     runs = [*short[:2], victim, *short[2:]]
     signals = ["fuzzy_ekf.att_est[2]"]
     with batch.local_cluster(2) as cluster, Client(cluster) as c:
-        c.register_plugin(KillWhileRunning(batch.task_key(victim), delay=0.5))
+        c.register_plugin(KillWhileRunning(engine.task_key(victim), delay=0.5))
         table = batch.run(runs, tmp_path, signals=signals, scheduler=cluster.scheduler_address)
 
     crash = (r"KilledWorker: worker crash: the worker process died while running this run, on 2 attempts, "
@@ -223,7 +224,7 @@ def test_unknown_names_suggest_the_close_ones(pitch, tmp_path, capsys):
 
 def test_signal_names_are_checked_on_what_plan_read_without_loading_the_system_again(pitch, monkeypatch):
     runs = batch.plan(pitch, seeds=[1, 2], stop_time=T)
-    monkeypatch.setattr(batch.master, "System", None)  # any load from here on fails
+    monkeypatch.setattr(master, "System", None)  # any load from here on fails
     assert batch.check_signals(runs, ["platform.att_true[*]"]) == [f"platform.att_true[{i}]" for i in (1, 2, 3)]
     with pytest.raises(batch.BatchError, match=re.escape("did you mean platform.att_true[1]")):
         batch.check_signals(runs, ["platform.att_tru[1]"])
@@ -255,7 +256,7 @@ def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, 
                 pytest.raises(batch.BatchError, match=re.escape(says)):
             batch.run(runs, **kwargs)
         assert not out.exists()
-    monkeypatch.setattr(batch, "WORKER_WAIT", 1.0)
+    monkeypatch.setattr(engine, "WORKER_WAIT", 1.0)
     with LocalCluster(n_workers=0, dashboard_address=":0") as empty, \
             pytest.raises(batch.BatchError, match="has no workers \\(waited 1 s\\)"):
         batch.run(runs, out, scheduler=empty.scheduler_address)
@@ -272,18 +273,18 @@ def test_a_batch_that_cannot_start_says_why_and_writes_nothing(pitch, tmp_path, 
 def test_an_interrupted_sweep_says_how_to_resume_and_the_rerun_runs_the_rest(pitch, tmp_path, monkeypatch, capsys):
     """Ctrl-C after the first of two runs was recorded: exit 130 and how to resume; the rerun runs
     only the second."""
-    run_all = batch._run_all
+    run_all = engine._run_all
 
     def interrupted(c, todo, signals, signal_dir, journal, rows, show_progress):
         run_all(c, todo[:1], signals, signal_dir, journal, rows, show_progress)
         raise KeyboardInterrupt
     args = ["sweep", str(pitch), "--set", "gyro.arw[1]=0.001,0.002", "--seeds", "1", "--stop-time", str(T),
             "--workers", "1", "-o", str(tmp_path)]
-    monkeypatch.setattr(batch, "_run_all", interrupted)
+    monkeypatch.setattr(engine, "_run_all", interrupted)
     assert cli.main(args) == 130
     assert f"interrupted: the runs finished so far are in {tmp_path / batch.JOURNAL}" in capsys.readouterr().err
     first = [json.loads(line)["key"] for line in (tmp_path / batch.JOURNAL).read_text().splitlines()]
-    monkeypatch.setattr(batch, "_run_all", run_all)
+    monkeypatch.setattr(engine, "_run_all", run_all)
     assert cli.main(args) == 0
     assert "2 runs, 1 of them done already" in capsys.readouterr().out
     keys = [json.loads(line)["key"] for line in (tmp_path / batch.JOURNAL).read_text().splitlines()]
