@@ -39,7 +39,7 @@ from gyroalign.batch.engine import (
     run,
     sweep,
 )
-from gyroalign.batch.plan import (
+from gyroalign.batch.planning import (
     SEEDS,
     BatchError,
     Run,

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from gyroalign import experiments, progress
-from gyroalign.batch.plan import _CONNECTORS, SEEDS, BatchError, Run, expand, plan, swept_names
+from gyroalign.batch.planning import _CONNECTORS, SEEDS, BatchError, Run, expand, plan, swept_names
 from gyroalign.batch.plot import summary_plot
 from gyroalign.batch.scores import SCORE_COLUMNS
 from gyroalign.batch.worker import execute

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from gyroalign.batch.plan import Run
+from gyroalign.batch.planning import Run
 from gyroalign.batch.scores import SCORED, score_row
 from gyroalign.cosim import master
 from gyroalign.files import replacing
