@@ -15,20 +15,20 @@ import numpy as np
 
 from gyroalign import scoring
 from gyroalign.cosim import chain
-from gyroalign.study import estimators as study
+from gyroalign.study import runs, tuning
 from gyroalign_components.common.rotation import wrap_angle
 
 BANDS = (0.0, 0.2, 0.5, 1.0, 2.0, 3.0, 6.0, 12.0, 50.0)  # Hz
-ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf without the ringing lines (study.SERIES_KF, last round's BEST_KF)",
+ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf without the ringing lines (tuning.SERIES_KF, last round's BEST_KF)",
               "filterpy KF")
 
 
 def band_rms(r, est: np.ndarray) -> np.ndarray:
     """(band, axis) RMS (°) of est − truth of record r over BANDS (periodogram of the mean-free error)."""
-    keep = study.window(r)
-    e = wrap_angle(est[keep] - study.vec(r, scoring.TRUTH)[keep]) / study.DEG
+    keep = runs.window(r)
+    e = wrap_angle(est[keep] - runs.vec(r, scoring.TRUTH)[keep]) / runs.DEG
     e = e - e.mean(axis=0)
-    f = np.fft.rfftfreq(len(e), study.DT)
+    f = np.fft.rfftfreq(len(e), runs.DT)
     p = 2.0 * np.abs(np.fft.rfft(e, axis=0)) ** 2 / len(e) ** 2  # one-sided: Σ p = SD² (the Nyquist bin once)
     if len(e) % 2 == 0:
         p[-1] /= 2.0
@@ -37,20 +37,20 @@ def band_rms(r, est: np.ndarray) -> np.ndarray:
 
 def task(args) -> tuple:
     scenario, pair = args
-    r = study.chain_base(scenario, pair)
-    series = chain.rerun(r, {"fuzzy_ekf": study.SERIES_KF}, ("fuzzy_ekf",))
-    ests = (study.vec(r, "platform.att_fk"), study.vec(r, "fuzzy_ekf.att_est"), study.vec(series, "fuzzy_ekf.att_est"),
-            study.peer_estimate(r, "filterpy_kf"))
+    r = tuning.chain_base(scenario, pair)
+    series = chain.rerun(r, {"fuzzy_ekf": tuning.SERIES_KF}, ("fuzzy_ekf",))
+    ests = (runs.vec(r, "platform.att_fk"), runs.vec(r, "fuzzy_ekf.att_est"), runs.vec(series, "fuzzy_ekf.att_est"),
+            runs.peer_estimate(r, "filterpy_kf"))
     return scenario, [np.linalg.norm(band_rms(r, e), axis=1) for e in ests]
 
 
 def main(argv=None) -> int:
-    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
+    pairs, res, wall = tuning.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
     heads = [f"{lo:g}–{hi:g} Hz" for lo, hi in zip(BANDS[:-1], BANDS[1:])]
     print(f"seed pairs {pairs}; RMS per band (°), norm over the axes, mean over the pairs")
     for j, est in enumerate(ESTIMATORS):
         print(f"\n{est}\n\n| scenario | " + " | ".join(heads) + " |\n|---|" + "---:|" * len(heads))
-        for scenario in study.SCENARIOS:
+        for scenario in runs.SCENARIOS:
             m = np.mean([b[j] for s, b in res if s == scenario], axis=0)
             print(f"| {scenario} | " + " | ".join(f"{v:.4f}" for v in m) + " |")
     print(f"\n{wall:.0f} s wall")

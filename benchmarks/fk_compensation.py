@@ -12,7 +12,7 @@ study runs it with the FK of the raw encoders, with the play taken out, with the
 transmissions' deflection (last round's FK), with all three, with all three set 20 % off (play and
 frequencies × 0.8 and × 1.2), and with all three and fk_compliance_cutoff 2.5 Hz instead of 5 (less of
 the encoders' quantisation, more lag). Prints per estimator the RMS norm (°, mean over the pairs): FK,
-bias_kf with BEST_KF (tuned on the best chain's FK), with last round's study.COMPLIANCE_KF (tuned on the
+bias_kf with BEST_KF (tuned on the best chain's FK), with last round's tuning.COMPLIANCE_KF (tuned on the
 FK without fk_mode, with the rates low-passed), and the filterpy peer with its frozen tuning.
 
     python benchmarks/fk_compensation.py [--pairs 11,10 21,20 31,30] [--workers 2]
@@ -23,10 +23,10 @@ import numpy as np
 
 from gyroalign import experiments
 from gyroalign.cosim import chain
-from gyroalign.study import estimators as study
+from gyroalign.study import runs, tuning
 
 BEST = experiments.BEST_PLATFORM
-FKS = {"raw encoders": study.RAW_FK, "play out": study.PLAY_FK, "play and transmissions out": study.COMPLIANCE_FK,
+FKS = {"raw encoders": tuning.RAW_FK, "play out": tuning.PLAY_FK, "play and transmissions out": tuning.COMPLIANCE_FK,
        "all three": BEST, **{f"all three × {k}": {n: [k * x for x in v] for n, v in BEST.items()} for k in (0.8, 1.2)},
        "all three, cut-off 2.5 Hz": {**BEST, "fk_compliance_cutoff": 2.5}}
 ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf (COMPLIANCE_KF)", "filterpy KF")
@@ -35,29 +35,29 @@ ESTIMATORS = ("FK", "bias_kf (BEST_KF)", "bias_kf (COMPLIANCE_KF)", "filterpy KF
 def norms(record) -> list[float]:
     """RMS norms (°) of FK, bias_kf with BEST_KF and with COMPLIANCE_KF, and the filterpy peer on one record."""
     def rms(att):
-        return study.score_of(record, att)[0]
+        return runs.score_of(record, att)[0]
 
     return [float(np.linalg.norm(v)) for v in (
-        rms(study.vec(record, "platform.att_fk")), rms(study.vec(record, "fuzzy_ekf.att_est")),
-        study.rerun_rms(record, study.COMPLIANCE_KF), rms(study.peer_estimate(record, "filterpy_kf")))]
+        rms(runs.vec(record, "platform.att_fk")), rms(runs.vec(record, "fuzzy_ekf.att_est")),
+        tuning.rerun_rms(record, tuning.COMPLIANCE_KF), rms(runs.peer_estimate(record, "filterpy_kf")))]
 
 
 def task(args) -> tuple:
     scenario, pair = args
-    p = study.parameters(scenario, pair, "bias_kf")
+    p = runs.parameters(scenario, pair, "bias_kf")
     out = []
     for fk in FKS.values():
         p["platform"] = {"seed": pair[1], **fk}
-        out.append(norms(chain.run_chain(p, study.STOP)))
+        out.append(norms(chain.run_chain(p, runs.STOP)))
     return scenario, out
 
 
 def main(argv=None) -> int:
-    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
+    pairs, res, wall = tuning.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
     print(f"seed pairs {pairs}; RMS norm (°), mean over the pairs, per FK")
     for j, est in enumerate(ESTIMATORS):
         print(f"\n{est}\n\n| scenario | " + " | ".join(FKS) + " |\n|---|" + "---:|" * len(FKS))
-        for scenario in study.SCENARIOS:
+        for scenario in runs.SCENARIOS:
             m = np.mean([r for s, r in res if s == scenario], axis=0)[:, j]
             print(f"| {scenario} | " + " | ".join(f"{v:.4f}" for v in m) + " |")
     print(f"\n{wall:.0f} s wall")

@@ -25,7 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from gyroalign import experiments, scoring
-from gyroalign.study import estimators as study
+from gyroalign.study import runs, tuning
 
 LAGS = range(0, 30, 3)  # steps
 
@@ -50,30 +50,30 @@ SETS = ("FK", "FK + gyro", "command")
 def explained(args) -> tuple:
     """(scenario, pair, {set: share explained per axis}, (FK + gyro design, e), bias_kf RMS / FK RMS)."""
     scenario, pair = args
-    r = study.chain_base(scenario, pair)
-    t, k0 = r["time"], scoring.start_index(r) + int(round(study.SKIP / study.DT))
-    e = (study.vec(r, "platform.att_fk") - study.vec(r, "platform.att_true"))[k0:]
-    fk = (study.vec(r, "platform.pos_fk"), study.vec(r, "platform.att_fk"))
-    designs = (design(t, *fk), design(t, *fk, study.vec(r, "compensator.rate_comp")),
-               design(t, study.vec(r, "motion_profile.pos_cmd"), study.vec(r, "motion_profile.att_cmd")))
+    r = tuning.chain_base(scenario, pair)
+    t, k0 = r["time"], scoring.start_index(r) + int(round(runs.SKIP / runs.DT))
+    e = (runs.vec(r, "platform.att_fk") - runs.vec(r, "platform.att_true"))[k0:]
+    fk = (runs.vec(r, "platform.pos_fk"), runs.vec(r, "platform.att_fk"))
+    designs = (design(t, *fk), design(t, *fk, runs.vec(r, "compensator.rate_comp")),
+               design(t, runs.vec(r, "motion_profile.pos_cmd"), runs.vec(r, "motion_profile.att_cmd")))
     out = {}
     for name, X in zip(SETS, designs):
         X = X[k0:]
         res = e - X @ np.linalg.lstsq(X, e, rcond=None)[0]
         out[name] = 1.0 - res.var(axis=0) / e.var(axis=0)
-    kf = study.rerun_rms(r, experiments.BEST_KF) / study.score_of(r, study.vec(r, "platform.att_fk"))[0]
+    kf = tuning.rerun_rms(r, experiments.BEST_KF) / runs.score_of(r, runs.vec(r, "platform.att_fk"))[0]
     return scenario, pair, out, (designs[1][k0:], e), kf
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", default=["pitch_sin", "heave_sin", "multisine", "profile"],
-                    choices=list(study.SCENARIOS))
+                    choices=list(runs.SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     with ProcessPoolExecutor(args.workers) as pool:
-        res = list(pool.map(explained, [(s, p) for s in args.scenarios for p in study.TUNE_SEEDS]))
-    print(f"share of var(att_fk − att_true) explained (roll, pitch, yaw), tuning pairs {study.TUNE_SEEDS}\n")
+        res = list(pool.map(explained, [(s, p) for s in args.scenarios for p in runs.TUNE_SEEDS]))
+    print(f"share of var(att_fk − att_true) explained (roll, pitch, yaw), tuning pairs {runs.TUNE_SEEDS}\n")
     print("| scenario | pair | " + " | ".join(SETS) + " |\n|---|---|" + "---|" * len(SETS))
     for s, p, out, _, _ in res:
         print(f"| {s} | {p} | " + " | ".join(" / ".join(f"{x:.0%}" for x in out[k]) for k in SETS) + " |")

@@ -4,7 +4,7 @@ Per scenario of gyroalign.study.estimators and seed pair: one run of the best ch
 study's tuning uses it), the estimator's core re-stepped with experiments.BEST_KF and with each variant
 (BEST_KF with some parameters changed). Prints per scenario the RMS norm (°, mean over the pairs) and
 the worst axis's RMS / FK's RMS over the pairs, and the tuning's cost, Σ over the cases and axes of
-RMS/‖RMS of BEST_KF‖ (``study.tune`` weighs each case so, from its start).
+RMS/‖RMS of BEST_KF‖ (``tuning.tune`` weighs each case so, from its start).
 A variant that wins here is a candidate for the next ``gyroalign study --tune``, not a tuning.
 
     python benchmarks/kf_variants.py [--pairs 11,10 21,20 31,30] [--workers 2]
@@ -16,16 +16,16 @@ import math
 import numpy as np
 
 from gyroalign import experiments
-from gyroalign.study import estimators as study
+from gyroalign.study import runs, tuning
 
 DEG = math.pi / 180.0
 VARIANTS = {
     "BEST_KF": {},
-    "last round's, tuned on the FK without fk_mode and the low-passed rates (study.COMPLIANCE_KF, no shaping state)":
-        {**study.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3, **study.NO_LINES},
+    "last round's, tuned on the FK without fk_mode and the low-passed rates (tuning.COMPLIANCE_KF, no shaping state)":
+        {**tuning.COMPLIANCE_KF, "fk_colour_frequency": [0.0] * 3, **tuning.NO_LINES},
     "no shaping state (fk_colour_frequency 0)": {"fk_colour_frequency": [0.0] * 3},
-    "one resonator (the BEST_KF of two rounds ago, study.SHAPED_KF)": study.SHAPED_KF,
-    "no ringing lines (the last round's BEST_KF, study.SERIES_KF)": study.SERIES_KF,
+    "one resonator (the BEST_KF of two rounds ago, tuning.SHAPED_KF)": tuning.SHAPED_KF,
+    "no ringing lines (the last round's BEST_KF, tuning.SERIES_KF)": tuning.SERIES_KF,
     "ringing lines' gains × 2": experiments.ring_lines([2 * g for g in experiments.ring_gains(experiments.BEST_KF)]),
     "ringing lines on every axis (each at the largest tuned gain)":
         experiments.ring_lines([max(experiments.ring_gains(experiments.BEST_KF))] * 3),
@@ -46,19 +46,19 @@ VARIANTS = {
 
 def task(args) -> tuple:
     scenario, pair = args
-    base = study.chain_base(scenario, pair)
-    fk = study.score_of(base, study.vec(base, "platform.att_fk"))[0]
-    return scenario, fk, {k: study.rerun_rms(base, {**experiments.BEST_KF, **v}) for k, v in VARIANTS.items()}
+    base = tuning.chain_base(scenario, pair)
+    fk = runs.score_of(base, runs.vec(base, "platform.att_fk"))[0]
+    return scenario, fk, {k: tuning.rerun_rms(base, {**experiments.BEST_KF, **v}) for k, v in VARIANTS.items()}
 
 
 def main(argv=None) -> int:
-    pairs, res, wall = study.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
+    pairs, res, wall = tuning.on_tuning_pairs(task, __doc__.splitlines()[0], argv)
     print(f"seed pairs {pairs}; RMS norm (°), mean over the pairs (worst axis RMS / FK's over the pairs)\n")
-    print("| variant | " + " | ".join(study.SCENARIOS) + " | cost |")
-    print("|---|" + "---:|" * (len(study.SCENARIOS) + 1))
+    print("| variant | " + " | ".join(runs.SCENARIOS) + " | cost |")
+    print("|---|" + "---:|" * (len(runs.SCENARIOS) + 1))
     for k in VARIANTS:
         cells, cost = [], 0.0
-        for scenario in study.SCENARIOS:
+        for scenario in runs.SCENARIOS:
             rows = [(fk, rms[k], rms["BEST_KF"]) for s, fk, rms in res if s == scenario]
             cells.append(f"{np.mean([np.linalg.norm(r) for _, r, _ in rows]):.4f} "
                          f"({max(float(np.max(r / fk)) for fk, r, _ in rows):.4f})")

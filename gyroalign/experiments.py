@@ -50,9 +50,9 @@ PROFILE = "cueing.csv"  # shipped recorded-style profile (components/motion_prof
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
 # RRW; the FK's coloured error (the shaping state: two resonators in series per axis), its white error in
 # motion and the scale-factor uncertainty per axis frozen from `gyroalign study --tune` on its tuning
-# seed pairs (results/estimators.md); measured there: the FK's error at rest (study.fk_rest_error: the FK
+# seed pairs (results/estimators.md); measured there: the FK's error at rest (study.tuning.fk_rest_error: the FK
 # is constant at rest, so fk_error_rest's minimum, 1e-9 rad)
-# and the bias the static compensation leaves at the rise (study.bias_prior: 128.9 °/h RMS, bias_sigma0)
+# and the bias the static compensation leaves at the rise (study.tuning.bias_prior: 128.9 °/h RMS, bias_sigma0)
 # and no low pass: its lag (2ζ/ω_n = 11 ms at 20 Hz) is a pure error of the rate where the plate rings, the
 # band the filter must take from the gyro
 BEST_COMPENSATOR = {"static_mode": "online", **calibration.read(calibration.FULL)["compensator"], "lowpass": False}
