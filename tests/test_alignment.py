@@ -106,16 +106,17 @@ def test_align_and_calibrate_commands_write_sets_the_compensator_reads(tmp_path,
     from gyroalign import cli
     from gyroalign_components.compensator.core import Compensator
 
-    assert cli.main(["align", "--stop-time", "12", "--mounting", str(tmp_path / "m.ssv"),
-                     "--full", str(tmp_path / "f.ssv")]) == 0
+    assert cli.main(["align", "--stop-time", "12", "-o", str(tmp_path)]) == 0
     assert "misalignment M (± SE)" in capsys.readouterr().out
-    assert cli.main(["calibrate", "--runs", "2", "--stop-time", "8", "-o", str(tmp_path / "s.ssv")]) == 0
+    assert cli.main(["calibrate", "--seeds", "1001,1002", "--stop-time", "8", "-o", str(tmp_path)]) == 0
     assert "run-to-run SD" in capsys.readouterr().out
-    assert cli.main(["calibrate", "--runs", "1"]) == 2
-    params = {k: v for f in ("m.ssv", "s.ssv") for k, v in calibration.read(tmp_path / f)["compensator"].items()}
+    assert cli.main(["calibrate", "--seeds", "1001"]) == 2
+    assert "at least two" in capsys.readouterr().err
+    names = (calibration.MOUNTING.name, calibration.STATIC.name)
+    params = {k: v for f in names for k, v in calibration.read(tmp_path / f)["compensator"].items()}
     c = Compensator(static_mode="offline", **params)
     assert np.array_equal(c.p["align_matrix"], params["align_matrix"]) and c.static.bias == list(params["bias_offline"])
-    full = calibration.read(tmp_path / "f.ssv")["compensator"]["align_matrix"]
+    full = calibration.read(tmp_path / calibration.FULL.name)["compensator"]["align_matrix"]
     assert np.max(np.abs(np.linalg.inv(full) - alignment.true_K())) < 5e-3  # 12 s runs: a coarse fit
 
 

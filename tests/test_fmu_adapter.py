@@ -37,7 +37,7 @@ FMI2_CS_FUNCTIONS = (  # FMI 2.0 §2.1 (common) and §4.2 (co-simulation)
 def _toy_source(root: Path, name: str, gain_power: int) -> Path:
     """A components/-like tree holding the toy core as component ``name``;
     ``gain_power`` changes the code (y uses gain**gain_power) so two toys differ."""
-    src = HERE.parent / "gyroalign_components"
+    src = HERE.parent / "components"
     (root / "common").mkdir(parents=True)
     shutil.copy2(src / "__init__.py", root)
     for f in (src / "common").glob("*.py"):

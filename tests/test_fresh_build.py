@@ -26,7 +26,8 @@ def gyroalign(cwd, *args) -> subprocess.CompletedProcess:
     return r
 
 
-FIGURE_RUNS = ("import json; from gyroalign import chapter4, scoring; r = chapter4.run_all(stop_time=20)['pitch_sin'];"
+FIGURE_RUNS = ("import json; from gyroalign import scoring; from gyroalign.thesis import chapter4; "
+               "r = chapter4.run_all(stop_time=20)['pitch_sin']; "
                "print(json.dumps([float(x) for x in scoring.vec(r, 'compensator.att_gyro')[-1]]))")
 
 

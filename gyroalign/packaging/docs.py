@@ -76,7 +76,7 @@ def write_docs(root: Path = SOURCE_ROOT) -> list[Path]:
     table and ssp/; returns the files that changed."""
     changed = []
     for name in system.COMPONENTS:
-        readme = Path(root) / "gyroalign_components" / name / "README.md"
+        readme = Path(root) / "components" / name / "README.md"
         if update_readme(readme, system.core_class(name)):
             changed.append(readme)
     stale = set(ssp_build.stale_files(Path(root) / "ssp"))
