@@ -3,6 +3,7 @@ the experiments read and ``master.simulate(ssv=...)`` binds (hierarchical names
 ``<component>.<variable>[i]``, SSP 1.0 ParameterSet)."""
 from __future__ import annotations
 
+import hashlib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -12,11 +13,22 @@ from gyroalign import paths, ssv, system
 from gyroalign.files import atomic_write
 from gyroalign_components.common import ports as _ports
 
-DIR = paths.calibrations_dir()  # shipped with the package
+DIR = paths.calibrations_dir()  # shipped with the package, or $GYROALIGN_CALIBRATIONS
 STATIC = DIR / "static_offline.ssv"  # compensator.bias_offline: the offline static calibration
 MOUNTING = DIR / "alignment_mounting.ssv"  # compensator.align_matrix = (I + M̂)⁻¹: the mounting corrected
 FULL = DIR / "alignment_full.ssv"  # compensator.align_matrix = K̂⁻¹: mounting and scale factors
 NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+READ: dict = {}  # path -> sha256 of the calibration files this process has read (its experiments hold them)
+
+
+def _digest(path: Path) -> str | None:
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def changed_since_read() -> list[Path]:
+    """The calibration files that changed (or went) since this process read them: its experiments hold
+    the old values."""
+    return [p for p, h in READ.items() if _digest(p) != h]
 
 
 def write(path: Path, params: dict, description: str) -> Path:
@@ -41,6 +53,8 @@ def read(path: Path) -> dict:
     """{component: {parameter: value}} of a ParameterSet ``write`` wrote (vectors and matrices in the
     port's shape). FileNotFoundError names the command that writes it."""
     path = Path(path)
+    if path.is_file():
+        READ[path.resolve()] = _digest(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: missing; `python -m gyroalign calibrate` writes {STATIC.name}, "
                                 f"`python -m gyroalign align` writes {MOUNTING.name} and {FULL.name}")

@@ -53,10 +53,13 @@ def cmd_reference(sub) -> None:
     p.add_argument("--output", "-o", type=Path, default=Path("."), help="folder (default: here)")
 
     def run(args) -> int:
+        from gyroalign.packaging import build
+
         for f in validate.write_plain(args.component, args.experiment, args.output):
             print(f"wrote {f}")
-        fmu = BUILD_FMUS / f"{system.COMPONENTS[args.component]}.fmu"
-        print(f"reproduce it ({fmu} from `gyroalign build`):")
+        build.ensure_built()  # ./build/fmus, built if missing or stale
+        fmu = Path("build") / "fmus" / f"{system.COMPONENTS[args.component]}.fmu"
+        print("reproduce its outputs with:")
         print(f"  {validate.fmpy_command(args.component, fmu, args.experiment, args.output)}")
         return 0
 
@@ -212,7 +215,7 @@ def cmd_figures(sub) -> None:
     """figures: rerun every chapter-4 experiment through the co-simulation, write results/."""
     p = sub.add_parser("figures", help="rerun the chapter-4 experiments, write figures and summary to results/")
     p.add_argument("--output", "-o", type=Path, default=paths.results_dir(),
-                   help="output folder (default: the repository's results/)")
+                   help="output folder (default: ./results)")
 
     def run(args) -> int:
         from gyroalign.cosim import master
@@ -366,7 +369,12 @@ def cmd_docs(sub) -> None:
     def run(args) -> int:
         from gyroalign.packaging import docs
 
-        for f in docs.write_docs():
+        try:
+            changed = docs.write_docs()
+        except FileNotFoundError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        for f in changed:
             print(f"rewrote {f}")
         return 0
 

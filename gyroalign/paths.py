@@ -9,6 +9,7 @@ directory: ``build/`` (FMUs, SSP archives) and ``results/``.
 """
 from __future__ import annotations
 
+import os
 from importlib.resources import files
 from pathlib import Path
 
@@ -32,7 +33,17 @@ def loop_source_dir() -> Path:
     return package_dir("gyroalign.cosim")
 
 
+CALIBRATIONS_ENV = "GYROALIGN_CALIBRATIONS"
+
+
 def calibrations_dir() -> Path:
+    """The calibrations the experiments take: the folder $GYROALIGN_CALIBRATIONS names (one holding
+    static_offline.ssv, alignment_mounting.ssv and alignment_full.ssv, e.g. what ``gyroalign align`` and
+    ``calibrate`` wrote), else the shipped ones."""
+    return Path(os.environ[CALIBRATIONS_ENV]) if os.environ.get(CALIBRATIONS_ENV) else shipped_calibrations_dir()
+
+
+def shipped_calibrations_dir() -> Path:
     return package_dir("gyroalign") / "calibrations"
 
 

@@ -5,16 +5,18 @@ when it is one of ours and stale."""
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import warnings
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from gyroalign import calibration
+from gyroalign import calibration, paths
 from gyroalign.cosim import ssp_system
 from gyroalign.packaging import build, ssp_build
 
@@ -44,20 +46,21 @@ def outcomes(cwd, tag) -> dict:
 
 
 @pytest.fixture
-def shipped_static_calibration():
-    """The shipped offline calibration, restored whatever the test does to it."""
-    path = calibration.STATIC
-    text = path.read_text()
-    yield path
-    path.write_text(text)
+def calibrations(tmp_path, monkeypatch):
+    """A copy of the shipped calibrations that the subprocesses' experiments take ($GYROALIGN_CALIBRATIONS)."""
+    folder = tmp_path / "calibrations"
+    shutil.copytree(paths.shipped_calibrations_dir(), folder)
+    monkeypatch.setenv(paths.CALIBRATIONS_ENV, str(folder))
+    return folder
 
 
-def test_a_changed_calibration_is_used_without_a_build(tmp_path, shipped_static_calibration):
+def test_a_changed_calibration_is_used_without_a_build(tmp_path, calibrations):
     before = outcomes(tmp_path, "a")
     assert "missing: rebuilding" in before["said"]  # a fresh folder: built on first use
-    cal = calibration.read(shipped_static_calibration)
+    static = calibrations / calibration.STATIC.name
+    cal = calibration.read(static)
     cal["compensator"]["bias_offline"] = np.asarray(cal["compensator"]["bias_offline"]) + 0.01  # rad/s
-    calibration.write(shipped_static_calibration, cal, "changed by the test")
+    calibration.write(static, cal, "changed by the test")
     after = outcomes(tmp_path, "b")
     assert "static_offline" not in after["said"] and "compensator.ssv" in after["said"]  # said why
     for what in ("simulate", "sweep", "figures"):
@@ -86,3 +89,28 @@ def test_a_stale_archive_elsewhere_runs_as_given_with_a_warning(tmp_path, monkey
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert ssp_system.resolve_scenario(ssp) == ssp  # current: no warning
+
+
+def test_a_process_whose_calibrations_changed_under_it_refuses_to_build(tmp_path, monkeypatch):
+    """Its experiments hold the values it read: rebuilding with them would be stale from the start."""
+    cal = tmp_path / "static_offline.ssv"
+    shutil.copy2(calibration.STATIC, cal)
+    monkeypatch.setattr(calibration, "READ", {})  # this process's record of what it read: only the copy
+    calibration.read(cal)
+    cal.write_text(cal.read_text().replace("offline static calibration", "changed"))
+    with pytest.raises(RuntimeError, match="changed after this process read it"):
+        build.ensure_built(tmp_path / "build")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ssp_system.SimulationError, match="run it again in a new process"):
+        ssp_system.resolve_scenario("pitch_sin")
+
+
+def test_the_source_hash_is_the_same_however_the_tool_is_started(tmp_path):
+    """``python -m gyroalign`` (the working folder first on sys.path) and the ``gyroalign`` script (its bin
+    folder first) record the same Python, so neither sees the other's build as stale."""
+    code = "import sys; sys.path.insert(0, sys.argv[1]); from gyroalign.packaging import fmu_build; " \
+           "print(fmu_build.source_hash('gyro'))"
+    hashes = {subprocess.run([sys.executable, "-c", code, first], cwd=cwd, capture_output=True, text=True,
+                             check=True).stdout for first, cwd in ((str(tmp_path), tmp_path),
+                                                                   (str(Path(sys.executable).parent), "/"))}
+    assert len(hashes) == 1

@@ -3,6 +3,7 @@ another directory. `gyroalign main` builds under ./build and writes ./results; `
 validate` finds the shipped references and passes."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,8 +19,13 @@ ROOT = Path(__file__).resolve().parent.parent
 def venv(tmp_path_factory):
     base = tmp_path_factory.mktemp("install")
     dist = base / "dist"
+    src = base / "src"  # the tracked files only: a build/ folder of the checkout (setuptools' build/lib) stays out
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for rel in tracked:
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, src / rel)
     installer([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-               "-w", str(dist), str(ROOT)], "building the wheel")
+               "-w", str(dist), str(src)], "building the wheel")
     (wheel,) = dist.glob("gyroalign-*.whl")
     env = base / "venv"
     installer([sys.executable, "-m", "venv", str(env)], "making the virtual environment")

@@ -14,8 +14,9 @@ import pytest
 from gyroalign.packaging import build
 from gyroalign.validation import validate
 
-FOUND = "import numpy._core._multiarray_umath as m; print(' '.join(f for f in m.__cpu_dispatch__ " \
-        "if m.__cpu_features__.get(f)))"
+FOUND = ("try:\n import numpy._core._multiarray_umath as m\n"  # numpy 2
+         "except ImportError:\n import numpy.core._multiarray_umath as m\n"  # numpy 1.x
+         "print(' '.join(f for f in m.__cpu_dispatch__ if m.__cpu_features__.get(f)))")
 
 
 def dispatch_found() -> str:
@@ -57,9 +58,13 @@ def test_validate_passes_on_other_cpus(fmu_dir):
         procs = [(name, subprocess.Popen([sys.executable, "-m", "gyroalign", "validate", "--fmu-dir", str(fmu_dir)],
                                          env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
                  for name, env in runs[i:i + 2]]
-        for name, p in procs:
-            out, err = p.communicate(timeout=900)
-            done[name] = (p.returncode, out, err)
+        try:
+            for name, p in procs:
+                out, err = p.communicate(timeout=900)
+                done[name] = (p.returncode, out, err)
+        finally:
+            for _, p in procs:
+                p.kill()
     for name, (rc, out, err) in done.items():
         assert rc == 0, f"{name}: {out[-3000:]}{err[-2000:]}"
         assert out.count(": OK, ") == 5 * len(validate.REFERENCE_EXPERIMENTS), f"{name}: {out}"

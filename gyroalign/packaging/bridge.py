@@ -54,22 +54,18 @@ def compiler_command() -> list[str]:
 
 def python_record() -> dict:
     """The Python this build runs, as the linux64 binary will look for it: version, shared
-    libpython ('' for a static build), home (sys.base_prefix) and the entries of sys.path that belong
-    to that installation (under sys.prefix or sys.base_prefix: the standard library and the
-    environment's site-packages, where numpy is; the user's site-packages too): never the working
-    folder, the checkout or a temporary folder, so the record is the same wherever the build runs."""
+    libpython ('' for a static build), home (sys.base_prefix) and the installation's own import path
+    (sysconfig's standard library, lib-dynload, the user's and the environment's site-packages, where
+    numpy is): never sys.path as it happens to be (the working folder, the script's folder, the
+    checkout), so the record is the same however and wherever the build runs."""
     lib = ""
     if sysconfig.get_config_var("Py_ENABLE_SHARED"):
         cand = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
         lib = str(cand.resolve()) if cand.is_file() else ""
-    roots = [Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()]
-    user = Path(site.getusersitepackages()).resolve() if site.ENABLE_USER_SITE else None
-
-    def own(entry: str) -> bool:
-        q = Path(entry).resolve()
-        return any(q.is_relative_to(r) for r in roots) or q == user
-
-    path = [p for p in sys.path if p and Path(p).is_absolute() and Path(p).exists() and own(p)]
+    paths = sysconfig.get_paths()
+    user = [site.getusersitepackages()] if site.ENABLE_USER_SITE else []
+    wanted = [paths["stdlib"], sysconfig.get_config_var("DESTSHARED") or "", *user, paths["purelib"], paths["platlib"]]
+    path = list(dict.fromkeys(p for p in wanted if p and Path(p).is_dir()))
     return {"version": f"{sys.version_info.major}.{sys.version_info.minor}", "library": lib,
             "home": sys.base_prefix, "path": path}
 

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from gyroalign import experiments, paths, system
+from gyroalign import calibration, experiments, paths, system
 from gyroalign.packaging import fmu_build, ssp_build
 
 
@@ -37,7 +37,7 @@ def build_fmus(out: Path, only=None) -> list[Path]:
 
 def build_system(out: Path, only=None) -> Path:
     """Build the FMUs and (without ``only``) every .ssp under ``out``, holding its lock; returns ``out/ssp``."""
-    with _locked(Path(out)):
+    with locked(Path(out)):
         return _build(Path(out), only)
 
 
@@ -68,7 +68,7 @@ def stale(ssp: Path) -> str | None:
 
 
 @contextlib.contextmanager
-def _locked(out: Path):
+def locked(out: Path):
     """Hold the build folder's lock (one build of a folder at a time, across processes)."""
     out.mkdir(parents=True, exist_ok=True)
     with open(out / ".lock", "w") as f:
@@ -84,6 +84,10 @@ def ensure_built(out: Path | None = None, experiment: str | None = None, report=
     on stderr, or to ``report``) when ``experiment``'s archive (default: any) is missing or stale."""
     out = Path(out or paths.build_dir())
     say = report or (lambda text: print(text, file=sys.stderr))
+    changed = calibration.changed_since_read()
+    if changed:
+        raise RuntimeError(f"{changed[0]} changed after this process read it (its experiments hold the old "
+                           "values): run it again in a new process")
     names = [experiment] if experiment else list(experiments.EXPERIMENTS)
 
     def why() -> str | None:
@@ -96,7 +100,7 @@ def ensure_built(out: Path | None = None, experiment: str | None = None, report=
 
     if why() is None:
         return out / "ssp"
-    with _locked(out):
+    with locked(out):
         reason = why()  # another process may have rebuilt it meanwhile
         if reason:
             say(f"{reason}: rebuilding {out} (gyroalign build)")

@@ -74,6 +74,9 @@ def update_readme(readme: Path, core_class) -> bool | None:
 def write_docs(root: Path = SOURCE_ROOT) -> list[Path]:
     """Regenerate the generated parts of the source tree ``root``: each component README's port
     table and ssp/; returns the files that changed."""
+    if not (Path(root) / "components").is_dir() or not (Path(root) / "ssp").is_dir():
+        raise FileNotFoundError(f"{root}: not a source checkout (no components/ and ssp/ beside the package): "
+                                "`gyroalign docs` rewrites the generated parts of a checkout")
     changed = []
     for name in system.COMPONENTS:
         readme = Path(root) / "components" / name / "README.md"

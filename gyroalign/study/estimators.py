@@ -1,4 +1,4 @@
-"""The estimator study (issue 12): every shipped estimator, FK, the gyro-only stages and the peers
+"""The estimator study: every shipped estimator, FK, the gyro-only stages and the peers
 on nine motions, over seed pairs, through the FMU co-simulation; writes results/estimators.md and
 results/estimators.png.
 
@@ -45,7 +45,8 @@ def main(argv=None) -> int:
                     "on the tuning seed pairs, the rest as frozen")
     ap.add_argument("--ablation", action="store_true", help="print the steps from earlier rounds' best chains to "
                     "this one on the tuning seed pairs")
-    ap.add_argument("--seeds", type=int, default=len(EVAL_SEEDS), help="evaluation seed pairs (default 20)")
+    ap.add_argument("--pairs", type=int, default=len(EVAL_SEEDS), help="how many of the evaluation seed pairs "
+                    "(default: all %(default)s)")
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--report-only", action="store_true", help="write the report from the cached runs")
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
         atomic_write(WORK / ("tuned_lines.json" if args.tune_lines else "tuned.json"), json.dumps(tuned, indent=1))
         return 0
     t0 = time.perf_counter()
-    seeds, scenarios = EVAL_SEEDS[:args.seeds], tuple(args.scenarios)
+    seeds, scenarios = EVAL_SEEDS[:args.pairs], tuple(args.scenarios)
     if args.report_only:
         try:
             raw = collect(seeds, scenarios)
@@ -71,8 +72,12 @@ def main(argv=None) -> int:
             print(e, file=sys.stderr)
             return 2
     else:
-        raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True),
-                       order=seeds[::-1] if args.reverse else None, rebuild=not args.reuse_build)
+        try:
+            raw = evaluate(seeds, scenarios, args.workers, log=lambda m: print(m, file=sys.stderr, flush=True),
+                           order=seeds[::-1] if args.reverse else None, rebuild=not args.reuse_build)
+        except RuntimeError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     raw["wall"] = time.perf_counter() - t0
     args.output.mkdir(parents=True, exist_ok=True)
     atomic_write(args.output / "estimators.md", report(raw))

@@ -74,6 +74,9 @@ def evaluate(seeds=EVAL_SEEDS, scenarios=tuple(SCENARIOS), workers: int = 2, log
     cache = cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     ssp = (build.build_system(WORK / "system") if rebuild else WORK / "system" / "ssp") / f"{experiments.DEFAULT}.ssp"
+    reason = None if rebuild else "missing" if not ssp.is_file() else build.stale(ssp)
+    if reason:  # its runs would be cached under the current code's digest
+        raise RuntimeError(f"{ssp}: {reason}: run without --reuse-build")
     log(f"system built in {time.perf_counter() - t0:.0f} s")
     with ProcessPoolExecutor(workers) as pool:
         todo = [s for s in scenarios if not (cache / f"oracle_{s}.pickle").exists()]

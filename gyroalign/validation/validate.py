@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import gzip
+import shlex
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,8 @@ def fmpy_command(name: str, fmu: Path, experiment: str = REFERENCE_EXPERIMENT, f
     """The ``fmpy simulate`` command that reproduces the reference ``write_plain`` wrote into ``folder``
     (its inputs as the input file, the experiment's parameters as start values, a 10 ms output interval:
     without it fmpy picks its own)."""
-    starts = " ".join(f"{n} {x}" for n, x in scalar_params(name, reference_params(name, experiment)).items())
+    starts = " ".join(f"{shlex.quote(n)} {shlex.quote(str(x))}"
+                      for n, x in scalar_params(name, reference_params(name, experiment)).items())
     inputs = f" --input-file {Path(folder) / f'{name}_{experiment}_in.csv'}" if system.core_class(name).input_names() \
         else ""
     return (f"fmpy simulate {fmu}{inputs} --output-interval {system.DT!r} --stop-time {REFERENCE_STOP_TIME!r}"
@@ -336,15 +338,25 @@ def differences(name: str, ref_time, expected: np.ndarray, actual: np.ndarray) -
 def ensure_current(fmu: Path, name: str, report=print) -> Path:
     """Build ``fmu`` for component ``name`` if it is missing or was built from other sources than
     the current ones (fmu_build.source_hash), saying so; the FMU that runs the current code."""
+    import os
     import tempfile
 
-    from gyroalign.packaging import fmu_build
+    from gyroalign.packaging import build, fmu_build
 
-    if fmu.exists() and fmu_build.recorded_hash(fmu) == fmu_build.source_hash(name):
+    def current() -> bool:
+        return fmu.exists() and fmu_build.recorded_hash(fmu) == fmu_build.source_hash(name)
+
+    if current():
         return fmu
-    report(f"{name}: {fmu} {'is stale (built from other sources)' if fmu.exists() else 'not found'}: building it")
-    with tempfile.TemporaryDirectory() as work:
-        return fmu_build.build_fmu(name, system.COMPONENTS[name], fmu.parent, Path(work))
+    with build.locked(fmu.parent.parent):  # one build of the folder at a time (ensure_built holds the same lock)
+        if not current():
+            report(f"{name}: {fmu} {'is stale (built from other sources)' if fmu.exists() else 'not found'}: "
+                   "building it")
+            fmu.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=fmu.parent, prefix=".building-") as work:  # same file system
+                built = fmu_build.build_fmu(name, system.COMPONENTS[name], Path(work) / "out", Path(work) / "src")
+                os.replace(built, fmu)  # whole or not at all: never a half-written FMU where others read it
+    return fmu
 
 
 def check(fmu: Path, name: str, experiment: str = REFERENCE_EXPERIMENT) -> list[Comparison]:
