@@ -83,7 +83,9 @@ def test_packed_ssp_holds_ssd_fmus_and_parameter_sets(fmus):
 
     with zipfile.ZipFile(fmus.parent / "ssp" / "pitch_sin.ssp") as z:
         names = set(z.namelist())
-        assert z.read("SystemStructure.ssd") == (ssp_build.SSP_DIR / "SystemStructure.ssd").read_bytes()
+        assert z.read("SystemStructure.ssd") == ssp_build.with_stop_time(
+            (ssp_build.SSP_DIR / "SystemStructure.ssd").read_bytes(), 60.0)  # the experiment's stop time
+        assert b'<ssd:DefaultExperiment startTime="0.0" stopTime="60.0">' in z.read("SystemStructure.ssd")
         assert z.read("resources/compensator.ssv") == (ssp_build.SSP_DIR / "pitch_sin" / "compensator.ssv").read_bytes()
     fmus_in = {f"resources/{ssp_build.fmu_filename(c)}" for c in system.COMPONENTS}
     assert names == {"SystemStructure.ssd", ssp_build.BUILD_RECORD} | fmus_in | {
@@ -92,3 +94,23 @@ def test_packed_ssp_holds_ssd_fmus_and_parameter_sets(fmus):
         rec = ssp_build.read_record(fmus.parent / "ssp" / "pitch_sin.ssp")
         assert rec["experiment"] == "pitch_sin" and set(rec["sources"]) == set(system.COMPONENTS)
         assert rec["files"] == ssp_build.record("pitch_sin", {n: z.read(n) for n in rec["files"]}, {})["files"]
+
+
+def test_every_archive_carries_what_omsimulator_needs(fmus):
+    """OpenModelica's OMSimulator loads an .ssp only with an explicit type on each component, its own
+    master annotation on the system and a stop time in the DefaultExperiment (the experiment's)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    from gyroalign import experiments
+
+    ns = ssp_build.NS
+    for name in experiments.EXPERIMENTS:
+        with zipfile.ZipFile(fmus.parent / "ssp" / f"{name}.ssp") as z:
+            root = ET.fromstring(z.read("SystemStructure.ssd"))
+        comps = root.findall("ssd:System/ssd:Elements/ssd:Component", ns)
+        assert {c.get("type") for c in comps} == {ssp_build.FMU_TYPE} and len(comps) == len(system.COMPONENTS)
+        master = root.find("ssd:System/ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/oms:Annotations/"
+                           "oms:SimulationInformation/oms:FixedStepMaster", ns)
+        assert float(master.get("stepSize")) == system.DT
+        assert float(root.find("ssd:DefaultExperiment", ns).get("stopTime")) == experiments.get(name).stop_time

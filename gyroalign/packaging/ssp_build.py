@@ -33,7 +33,9 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
+FMU_TYPE = "application/x-fmu-sharedlibrary"  # SSP 1.0's default for a component, written out: OMSimulator needs it
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
@@ -81,7 +83,7 @@ def ssd_tree() -> ET.Element:
     elements = ET.SubElement(sysel, _q("ssd", "Elements"))
     for comp in system.COMPONENTS:
         el = ET.SubElement(elements, _q("ssd", "Component"),
-                           {"name": comp, "source": f"resources/{fmu_filename(comp)}"})
+                           {"name": comp, "type": FMU_TYPE, "source": f"resources/{fmu_filename(comp)}"})
         conns = ET.SubElement(el, _q("ssd", "Connectors"))
         for p in connector_ports(comp):
             for name, desc in zip(p.scalar_names(), p.scalar_descriptions()):
@@ -95,6 +97,11 @@ def ssd_tree() -> ET.Element:
         ET.SubElement(connections, _q("ssd", "Connection"),
                       {"startElement": c.src, "startConnector": c.src_name,
                        "endElement": c.dst, "endConnector": c.dst_name})
+    # OpenModelica's OMSimulator runs a system only with its own master annotation (other tools ignore it)
+    oms = ET.SubElement(ET.SubElement(ET.SubElement(sysel, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
+                                      {"type": "org.openmodelica"}), _q("oms", "Annotations"))
+    ET.SubElement(ET.SubElement(oms, _q("oms", "SimulationInformation")), _q("oms", "FixedStepMaster"),
+                  {"description": "oms-ma", "stepSize": repr(system.DT)})
     units = ET.SubElement(root, _q("ssd", "Units"))
     for u in units_used():
         exps, factor = base_unit(u)
@@ -172,10 +179,22 @@ def system_members(experiment: str, ssp_dir: Path | None = None) -> dict[str, by
     (None) as the generator writes them now."""
     names = {SSD_NAME: SSD_NAME, **{f"resources/{c}.ssv": f"{experiment}/{c}.ssv" for c in system.COMPONENTS}}
     if ssp_dir is not None:
-        return {n: (Path(ssp_dir) / rel).read_bytes() for n, rel in names.items()}
-    files = {SSD_NAME: _text(ssd_tree()), **{f"{experiment}/{c}.ssv": _text(ssv_tree(experiment, c))
-                                              for c in system.COMPONENTS}}
-    return {n: files[rel].encode() for n, rel in names.items()}
+        out = {n: (Path(ssp_dir) / rel).read_bytes() for n, rel in names.items()}
+    else:
+        files = {SSD_NAME: _text(ssd_tree()), **{f"{experiment}/{c}.ssv": _text(ssv_tree(experiment, c))
+                                                  for c in system.COMPONENTS}}
+        out = {n: files[rel].encode() for n, rel in names.items()}
+    out[SSD_NAME] = with_stop_time(out[SSD_NAME], experiments.get(experiment).stop_time)
+    return out
+
+
+def with_stop_time(ssd: bytes, stop_time: float) -> bytes:
+    """The SSD of one experiment's archive: its DefaultExperiment with the experiment's stop time (hosts
+    such as OMSimulator's Python API need one)."""
+    start = b'<ssd:DefaultExperiment startTime="0.0">'
+    if ssd.count(start) != 1:
+        raise ValueError(f"{SSD_NAME}: no single DefaultExperiment of the generated form to give a stop time")
+    return ssd.replace(start, start[:-1] + f' stopTime="{float(stop_time)!r}">'.encode())
 
 
 def read_record(ssp: Path) -> dict | None:
