@@ -12,17 +12,20 @@ rely on it):
   ``u`` held over the step; returns (and keeps in ``self.y``) the flat output
   vector at t + dt.
 - ``get_state() -> bytes`` / ``set_state(bytes)``: the whole state, RNG
-  included (the instance ``__dict__``, pickled).
+  included (the instance ``__dict__`` as data: common/state.py, never pickle).
+  ``set_state`` checks everything before it changes anything: the parameters in
+  the state build a core (its own checks), whose layout the state must have, and
+  ``check_state`` (the core's own invariants) must pass.
 """
 from __future__ import annotations
 
 import math
-import pickle
 import sys
 
 import numpy as np
 
 from . import ports as _ports
+from . import state as _state
 
 
 class _BadValue(ValueError):
@@ -185,11 +188,30 @@ class Core:
         raise NotImplementedError
 
     def get_state(self) -> bytes:
-        return pickle.dumps(self.__dict__, protocol=pickle.HIGHEST_PROTOCOL)
+        """The whole state as JSON data (common/state.py)."""
+        return _state.dumps(self.__dict__)
 
     def set_state(self, state: bytes) -> None:
-        self.__dict__.clear()
-        self.__dict__.update(pickle.loads(state))
+        """Replace the whole state by ``state`` (from ``get_state``), or raise StateError (or the
+        ParameterError of its parameters) and change nothing."""
+        self.__dict__ = self.checked_state(_state.loads(state))
+
+    @classmethod
+    def checked_state(cls, data) -> dict:
+        """The attribute dict encoded in the JSON value ``data``, checked as ``set_state`` says."""
+        classes = _state.package_classes(cls.__module__.split(".")[0], sys.modules)
+        d = _state.decode(data, classes)
+        if type(d) is not dict or type(d.get("p")) is not dict:
+            raise _state.StateError("state: not a state of a model core (no parameters)")
+        template = cls(**d["p"])
+        _state.check_layout(d, template.__dict__)
+        template.__dict__ = d
+        template.check_state()
+        return d
+
+    def check_state(self) -> None:
+        """Raise StateError unless the core's own invariants hold; called on a state that has the
+        layout of a core built from its parameters, every number finite. The base has none."""
 
     @classmethod
     def input_names(cls) -> list[str]:
