@@ -4,7 +4,8 @@ ranges or ModelStructure).
 ``fix_model_description``: UnitDefinitions (SI base-unit exponents, display units),
 unit/displayUnit, exact (repr) start, min/max/nominal on every Real and Integer, variability,
 ModelStructure Outputs + InitialUnknowns (FMI 2.0 §2.2.8), a fresh GUID, generation tool,
-description, DefaultExperiment; the adapter's hidden local ``_init_error`` is kept as it is.
+description, DefaultExperiment; the adapter's own variables (the hidden local ``_init_error``, the
+Boolean parameter ``discard_bad_input``) are kept as pythonfmu wrote them.
 """
 from __future__ import annotations
 
@@ -13,11 +14,13 @@ import xml.etree.ElementTree as ET
 
 from pythonfmu import __version__ as PYTHONFMU_VERSION
 
-from gyroalign_components.common.fmu_adapter import INIT_ERROR, variability
+from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT, INIT_ERROR, variability
 
 from .units import BASE, display_conversion, parse_unit
 
 GENERATION_TOOL = f"gyroalign build (PythonFMU {PYTHONFMU_VERSION})"
+# (causality, variability) of the adapter's own variables
+ADAPTER_VARIABLES = {INIT_ERROR: ("local", "discrete"), DISCARD_BAD_INPUT: ("parameter", "fixed")}
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01"}
 
 
@@ -74,9 +77,9 @@ def fix_model_description(xml: bytes, core_class, description: str) -> bytes:
             scalars[n] = (p, s, i)
     outputs = []
     for index, sv in enumerate(mv.findall("ScalarVariable"), start=1):
-        if sv.get("name") == INIT_ERROR:
-            if (sv.get("causality"), sv.get("variability")) != ("local", "discrete"):
-                raise ValueError(f"{INIT_ERROR}: must be a discrete local, is {dict(sv.attrib)}")
+        if sv.get("name") in ADAPTER_VARIABLES:
+            if (sv.get("causality"), sv.get("variability")) != ADAPTER_VARIABLES[sv.get("name")]:
+                raise ValueError(f"{sv.get('name')}: must be {ADAPTER_VARIABLES[sv.get('name')]}, is {dict(sv.attrib)}")
             continue
         p, start, i = scalars[sv.get("name")]
         if sv.get("causality") != p.causality:
