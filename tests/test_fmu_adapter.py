@@ -20,7 +20,7 @@ from fmpy.validation import validate_fmu
 
 from gyroalign import bridge, fmu_build
 from gyroalign.validate import FmuRunner, run_core, run_fmu
-from gyroalign_components.common.fmu_adapter import INIT_ERROR
+from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT, INIT_ERROR
 
 HERE = Path(__file__).parent
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
@@ -99,8 +99,8 @@ def test_model_description_units_and_structure(toy):
     assert [u.variable.name for u in md.initialUnknowns] == outs
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     assert md.variableNamingConvention == "structured" and md.generationTool.startswith("gyroalign")
-    # every parameter of the core, with its default as start
-    params = [n for p in cls.PORTS if p.causality == "parameter" for n in p.scalar_names()]
+    # every parameter of the core, with its default as start, then the adapter's own
+    params = [n for p in cls.PORTS if p.causality == "parameter" for n in p.scalar_names()] + [DISCARD_BAD_INPUT]
     assert [x.name for x in md.modelVariables if x.causality == "parameter"] == params
 
 
@@ -220,7 +220,7 @@ def test_errors_reach_the_logger_with_debug_logging_off(toy):
         r.fmu.setReal([r.vars["u[2]"].valueReference], [float("nan")])
         with pytest.raises(FMICallException) as e:
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
-        assert e.value.status == 2 and log.find(2, "input u[2]=nan: must be finite"), log.records
+        assert e.value.status == 3 and log.find(3, "input u[2]=nan: must be finite"), log.records
     finally:
         r.free()
 
@@ -297,11 +297,12 @@ def test_loader_without_the_bridge_fails_instantiate_with_a_message(toy, tmp_pat
 
 
 def test_nan_input_discards_with_message(toy):
+    """With discard_bad_input true, a bad input discards the step, state unchanged."""
     fmu, cls = toy
     log = Log()
     r = FmuRunner(fmu, logger=log)
     try:
-        _init(r)
+        _init(r, {DISCARD_BAD_INPUT: True})
         r.fmu.setReal([r.vars["u[2]"].valueReference], [float("nan")])
         with pytest.raises(FMICallException) as e:
             r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
@@ -379,9 +380,9 @@ def test_two_fmus_in_one_process_run_their_own_code(toys):
 def test_every_host_clock_counts_whole_samples():
     """The clocks hosts keep: k·h (ours), integer nanoseconds (libcosim), (k+1)·h − k·h (fmpy,
     fmusim) and t += h with a last step to the stop time (the FMU Compliance Checker), over 1 h:
-    each step is one sample; a step of 5 ms or 15 ms is refused, naming the sample period."""
+    each step starts where the last ended and reaches exactly one new sample instant."""
     from gyroalign_components.common.fmu_adapter import SAMPLE_PERIOD as T
-    from gyroalign_components.common.fmu_adapter import samples
+    from gyroalign_components.common.fmu_adapter import last_sample, step_problem
 
     n = 360_000
     clocks = {"uniform": [(k * T, T) for k in range(n)],
@@ -394,8 +395,7 @@ def test_every_host_clock_counts_whole_samples():
         t += h
     clocks["t += h"] = added
     for name, steps in clocks.items():
-        bad = [(k, t, h) for k, (t, h) in enumerate(steps) if samples(t, h, k * T) != 1]
+        ends = [0.0] + [t + h for t, h in steps]
+        bad = [(k, t, h) for k, (t, h) in enumerate(steps)
+               if last_sample(t + h, 0.0) != k + 1 or step_problem(t, h, ends[k], None) is not None]
         assert bad == [], (name, bad[:3])
-    for h in (0.005, 0.015):
-        assert "not a whole number of the sample period T=0.01 s" in samples(0.0, h, 0.0)
-    assert samples(0.0, 0.02, 0.0) == 2 and "must be a positive multiple" in samples(0.0, 0.0, 0.0)
