@@ -17,6 +17,7 @@ from fmpy.validation import validate_fmu
 
 from gyroalign import bridge, build, docs, fmu_build, system, validate
 from gyroalign.validate import FmuRunner, run_core, run_fmu
+from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT
 
 FMPY_SCHEMA = Path(read_model_description.__code__.co_filename).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
 NAMES = list(system.COMPONENTS)
@@ -61,7 +62,7 @@ def test_conformance(fmus, name):
     md = read_model_description(str(fmu))
     cls = system.core_class(name)
     params = [n for p in cls.PORTS if p.causality == "parameter" for n in p.scalar_names()]
-    assert [v.name for v in md.modelVariables if v.causality == "parameter"] == params
+    assert [v.name for v in md.modelVariables if v.causality == "parameter"] == params + [DISCARD_BAD_INPUT]
     assert [v.name for v in md.modelVariables if v.causality == "input"] == cls.input_names()
     assert [u.variable.name for u in md.initialUnknowns] == cls.output_names()
     assert all(v.unit and v.displayUnit for v in md.modelVariables if v.type == "Real")
@@ -196,11 +197,12 @@ def test_invalid_parameter_returns_error(fmus, name):
 
 @pytest.mark.parametrize("name", [n for n in NAMES if system.core_class(n).input_names()])
 def test_nan_input_discarded_with_message(fmus, name):
+    """With discard_bad_input true: fmi2Discard naming the input, and the step can be retried."""
     cls, ref, params, _ = _case(name, rows=3)
     log = Log()
     r = FmuRunner(fmus[name], logger=log)
     try:
-        _init(r, params)
+        _init(r, {**params, DISCARD_BAD_INPUT: True})
         r.set(r.groups(cls.input_names()), ref.u[0])
         bad = [n for n in cls.input_names() if r.vars[n].type == "Real"][-1]
         r.fmu.setReal([r.vars[bad].valueReference], [float("nan")])
@@ -212,6 +214,26 @@ def test_nan_input_discarded_with_message(fmus, name):
     finally:
         r.free()
     np.testing.assert_array_equal(y, ref.y[1:3])
+
+
+@pytest.mark.parametrize("name", [n for n in NAMES if system.core_class(n).input_names()])
+def test_nan_input_ends_the_run_by_default(fmus, name):
+    """By default a bad input is an fmi2Error naming it; the instance is then in the error state."""
+    cls, ref, params, _ = _case(name, rows=3)
+    log = Log()
+    r = FmuRunner(fmus[name], logger=log)
+    try:
+        _init(r, params)
+        bad = [n for n in cls.input_names() if r.vars[n].type == "Real"][-1]
+        r.fmu.setReal([r.vars[bad].valueReference], [float("nan")])
+        with pytest.raises(FMICallException) as e:
+            r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+        assert e.value.status == 3 and log.find(3, f"input {bad}=nan: must be finite"), log.records
+        with pytest.raises(FMICallException):
+            r.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+        assert log.find(3, "not allowed in state 'error'"), log.records
+    finally:
+        r.free()
 
 
 def test_two_gyro_seeds_are_independent(fmus):

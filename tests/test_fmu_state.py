@@ -197,6 +197,7 @@ def test_bridge_refuses_bad_serialised_states(gyro_fmu, tmp_path):
         good = bytes(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
         header, payload = good[:BRIDGE_HEADER], good[BRIDGE_HEADER:]
         assert header[:4] == b"GAFS" and payload.startswith(STATE_MAGIC)
+        assert _body(payload)["guid"] == a.md.guid  # the FMU's own, read from its modelDescription
         for what, bad in _crafted(payload, tmp_path).items():
             state = a.fmu.deSerializeFMUstate(header + bad)
             with pytest.raises(FMICallException):

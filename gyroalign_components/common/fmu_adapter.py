@@ -47,6 +47,7 @@ import copy
 import hashlib
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -117,12 +118,12 @@ def step_problem(t: float, h: float, t_now: float, stop) -> str | None:
 def model_guid(resources) -> str:
     """The GUID in the modelDescription.xml next to the FMU's resources folder ("" if none)."""
     try:
-        md = Path(resources).parent / "modelDescription.xml"
-        import xml.etree.ElementTree as ET
-
-        return next(ET.iterparse(md, events=("start",)))[1].get("guid", "")
-    except (OSError, TypeError, StopIteration, SyntaxError):
+        with open(Path(resources).parent / "modelDescription.xml", "rb") as f:
+            head = f.read(4096)
+    except (OSError, TypeError):
         return ""
+    m = re.search(rb'\sguid="([^"]*)"', head)
+    return m.group(1).decode("utf-8", "replace") if m else ""
 
 
 class CoreSlave(Fmi2Slave):

@@ -72,19 +72,19 @@ class FuzzyEKF(Core):
         Port("meas_delay", "parameter", "Delay of att_meas (Ethernet), samples", type="Integer", unit="", start=0,
              min=0, max=1000),
         Port("arw", "parameter", "bias filters: gyro angle random walk N", unit="rad/s0.5", start=(0.05 * DEG,) * 3,
-             display_unit="deg/s0.5", min=0.0, **V3),
+             display_unit="deg/s0.5", min=0.0, max=1.0, **V3),
         Port("bias_instability", "parameter", "bias filters: gyro bias instability B", unit="rad/s",
-             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/h", min=0.0, **V3),
+             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/h", min=0.0, max=1.0, **V3),
         Port("bias_corr_time", "parameter", "bias filters: correlation time of the bias instability", unit="s",
-             start=(20.0,) * 3, min=1e-3, **V3),
+             start=(20.0,) * 3, min=1e-3, max=1e6, **V3),
         Port("rrw", "parameter", "bias filters: gyro rate random walk K", unit="rad/s1.5", start=(3e-4 * DEG,) * 3,
-             display_unit="deg/s1.5", min=0.0, **V3),
+             display_unit="deg/s1.5", min=0.0, max=1.0, **V3),
         Port("bias_sigma0", "parameter", "bias filters: initial bias uncertainty (1 sigma)", unit="rad/s",
-             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/s", min=0.0, **V3),
+             start=(50.0 * DEG / 3600.0,) * 3, display_unit="deg/s", min=0.0, max=1.0, **V3),
         Port("fk_error", "parameter", "bias filters: white FK attitude error (1 sigma), R = fk_error^2", unit="rad",
-             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
+             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, max=1.0, **A3),
         Port("fk_colour", "parameter", "bias filters: SD of the FK's coloured (band-pass) error in motion, the "
-             "resonant shaping state's", unit="rad", start=(0.0,) * 3, display_unit="deg", min=0.0, **A3),
+             "resonant shaping state's", unit="rad", start=(0.0,) * 3, display_unit="deg", min=0.0, max=1.0, **A3),
         Port("fk_colour_frequency", "parameter", "bias filters: centre frequency of the FK shaping state per axis "
              "(0: no shaping state on that axis, else 0.5-45 Hz: below the 50 Hz Nyquist frequency of the 10 ms "
              "step)", unit="Hz", start=(0.0,) * 3, min=0.0, max=45.0, **A3),
@@ -116,7 +116,7 @@ class FuzzyEKF(Core):
              min=0.0, max=0.1, **A3),
         Port("fk_error_rest", "parameter", "bias filters: white FK attitude error at rest (1 sigma); R moves from "
              "fk_error_rest^2 at rest to fk_error^2 in motion as m^2/(m^2 + motion_threshold^2)", unit="rad",
-             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, **A3),
+             start=(0.1 * DEG,) * 3, display_unit="deg", min=1e-9, max=1.0, **A3),
         Port("fk_error_rate", "parameter", "bias filters: FK attitude error per unit of the body rate about its "
              "axis (1 sigma): R_ii grows by (fk_error_rate_i·m_i)^2, m_i^2 = rate_i^2 low-passed over motion_time "
              "less its ARW part", unit="s", start=(0.0,) * 3, min=0.0, max=1.0, **A3),
@@ -125,8 +125,8 @@ class FuzzyEKF(Core):
              display_unit="deg/s", min=1e-6, max=10.0),
         Port("motion_time", "parameter", "bias filters: time constant of the motion's low pass (at least two "
              "10 ms steps)", unit="s", start=1.0, min=0.02, max=1e3),
-        Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant", unit="s",
-             start=(10.0,) * 3, min=1e-3, **A3),
+        Port("adapt_time", "parameter", "adaptive_bias_kf: covariance-matching time constant (at least two "
+             "10 ms steps)", unit="s", start=(10.0,) * 3, min=0.02, max=1e6, **A3),
         Port("rate", "input", "Compensated gyro rate", unit="rad/s", start=(0.0,) * 3, shape=(3,),
              labels=("x", "y", "z"), min=-50.0, max=50.0),
         Port("att_meas", "input", "Forward-kinematics attitude", unit="rad", start=(0.0,) * 3, display_unit="deg",
