@@ -7,11 +7,13 @@ Cases per FMU (each in a fresh instance, through fmpy, one worker process per FM
   fmi2ExitInitializationMode naming the variable when the value is outside the port's range;
   a value inside it initialises (or fails a derived condition with a message naming it).
 - input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step 10 of a
-  run driven by the component's reference inputs. Expected: fmi2Discard naming the input; then
-  the good input of step 10 again: the rest of the run equals the undisturbed run bit for bit.
+  run driven by the component's reference inputs, with ``discard_bad_input`` true. Expected:
+  fmi2Discard naming the input; then the good input of step 10 again: the rest of the run equals
+  the undisturbed run bit for bit. (By default a bad input is an fmi2Error: a state case.)
 - state: the FMI 2.0 state machine (set a fixed parameter after initialisation, set an output,
-  doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h = T/2, h not a
-  multiple of T, h = 2T equal to two steps of T).
+  doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h beyond the largest
+  step, a step past the stop time, a bad input without ``discard_bad_input`` (fmi2Error), h = 2T
+  equal to two steps of T).
 
 Every case also checks that no output is ever NaN or infinite. ``python -m gyroalign faults``
 writes the table (results/faults.md).
@@ -26,6 +28,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT
 
 from . import system, validate
 
@@ -119,11 +123,14 @@ def input_cases(name: str) -> list[Case]:
 
 
 STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
-               "h = 0", "h < 0", "h = T/2", "h = 1.5 T", "h = 2 T equals two steps")
+               "h = 0", "h < 0", "h = 1e9 s", "step past stopTime", "bad input by default",
+               "h = 2 T equals two steps")
 
 
 def state_cases(name: str) -> list[Case]:
-    return [Case(name, "state", c, None, "ok" if c.startswith("h = 2 T") else "error") for c in STATE_CASES]
+    has_inputs = bool(system.core_class(name).input_names())
+    return [Case(name, "state", c, None, "ok" if c.startswith("h = 2 T") else "error") for c in STATE_CASES
+            if has_inputs or c != "bad input by default"]
 
 
 def cases(name: str) -> list[Case]:
@@ -160,7 +167,7 @@ class _Run:
     def init(self, extra: dict | None = None) -> str:
         fmu = self.runner.fmu
         params = {**validate.scalar_params(self.name, validate.reference_params(self.name)), **(extra or {})}
-        s = self.call(fmu.setupExperiment, None, 0.0)
+        s = self.call(fmu.setupExperiment, None, 0.0, STEPS * system.DT)
         s = s if s != "OK" else self.call(fmu.enterInitializationMode)
         if s == "OK":
             for n, x in params.items():
@@ -209,7 +216,7 @@ def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
                     ys.append(r.outputs())
                 c.finite = bool(np.isfinite(ys).all())
         elif c.kind == "input":
-            r.init()
+            r.init({DISCARD_BAD_INPUT: True})
             ys = []
             for k in range(STEPS):
                 if k == BAD_STEP:  # the good row, then the bad element as the host would set it (raw)
@@ -247,9 +254,15 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
         r.step(0)
         r.call(fmu.terminate)
         return r.step(1)
-    h = {"h = 0": 0.0, "h < 0": -system.DT, "h = T/2": system.DT / 2, "h = 1.5 T": 1.5 * system.DT}.get(case)
+    h = {"h = 0": 0.0, "h < 0": -system.DT, "h = 1e9 s": 1e9}.get(case)
     if h is not None:
         return r.step(0, h=h)
+    if case == "step past stopTime":
+        return r.step(0, h=(STEPS + 1) * system.DT)  # the stop time is STEPS steps
+    if case == "bad input by default":
+        u = r.ref.u[0].copy()
+        u[0] = math.nan
+        return r.step(0, u=u)
     # h = 2 T: one communication step of two samples equals two steps of one (inputs held)
     s0 = r.step(0)
     r.runner.set(r.ins, r.ref.u[1])

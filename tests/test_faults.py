@@ -24,7 +24,7 @@ def test_cases_are_generated_from_every_port():
         inputs = set(cls.input_names())
         assert {c.variable for c in cases if c.kind == "parameter"} == params
         assert {c.variable for c in cases if c.kind == "input"} == inputs
-        assert len([c for c in cases if c.kind == "state"]) == len(faults.STATE_CASES)
+        assert len([c for c in cases if c.kind == "state"]) == len(faults.STATE_CASES) - (not inputs)
 
 
 def test_every_case_passes(rows):
