@@ -45,7 +45,7 @@ import pandas as pd
 
 from gyroalign_components.common.ports import EULER
 
-from . import experiments, master, progress, scoring, ssp_system
+from . import experiments, master, progress, scoring, ssp_system, system
 from .files import atomic_write, replacing
 
 SEEDS = ("gyro.seed", "platform.seed", "motion_profile.seed")
@@ -124,10 +124,14 @@ def points(grid: dict | None = None, zipped: dict | None = None) -> list[dict]:
 
 
 def _seed_triple(s) -> tuple:
-    if isinstance(s, (int, np.integer)):
+    """(gyro, platform, motion) seeds from an int or a triple of ints (never cut or wrapped; the
+    range is the FMU variables', checked in ``plan``)."""
+    def whole(x) -> bool:
+        return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+    if whole(s):
         return (int(s),) * 3
-    if len(s) != 3:
-        raise BatchError(f"seed {s!r}: an int or a (gyro, platform, motion) triple")
+    if isinstance(s, (str, bytes)) or not hasattr(s, "__len__") or len(s) != 3 or not all(map(whole, s)):
+        raise BatchError(f"seed {s!r}: an int or a (gyro, platform, motion) triple of ints")
     return tuple(int(x) for x in s)
 
 
@@ -143,13 +147,19 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
         raise BatchError("nothing to run: no seeds")
     if stop_time is not None and not (isinstance(stop_time, (int, float)) and 0 < stop_time < math.inf):
         raise BatchError(f"stop_time={stop_time!r}: must be a finite number > 0")
+    if stop_time is not None:
+        _checked(master.step_count, stop_time, system.DT)
     runs = []
     for exp in map(str, exps):
         with master.System(exp) as s:
             known, guids, ssp = s.parameter_names(), s.guids, str(s.ssp.resolve())
             guid_key = tuple(sorted(guids.items()))
             _CONNECTORS[ssp] = guid_key, s.connector_names()
-        names = expand(pts[0], known)
+            names = expand(pts[0], known)
+            given = {(n, repr(v)): (n, v) for pt in pts for g, v in pt.items() for n in names[g]}
+            given.update({(n, repr(v)): (n, v) for sd in seed_list for n, v in zip(SEEDS, sd or ())})
+            for n, v in given.values():  # every value as the FMU takes it, before any run
+                _checked(ssp_system.parameter_values, s.instances, None, {n: v})
         scalars = [n for ns in names.values() for n in ns] + (list(SEEDS) if seeds is not None else [])
         twice = sorted({n for n in scalars if scalars.count(n) > 1})
         if twice:
@@ -167,6 +177,14 @@ def plan(experiment=experiments.DEFAULT, grid: dict | None = None, zipped: dict 
             raise BatchError(f"run {r.row()} appears twice")
         seen.add(r.key)
     return runs
+
+
+def _checked(f, *args):
+    """f(*args), its SimulationError as a BatchError with the same message."""
+    try:
+        return f(*args)
+    except ssp_system.SimulationError as e:
+        raise BatchError(str(e)) from None
 
 
 def parse_value(text: str):

@@ -94,6 +94,20 @@ def _instantiate(inst: Component, values: list, stop_time: float) -> None:
     fmu.exitInitializationMode()
 
 
+def step_count(stop_time, dt: float) -> int:
+    """The steps of ``dt`` from 0 to ``stop_time``: 0, or a whole number of at least one (to 1e-9
+    of the longer of the step and the run); else SimulationError naming the stop time."""
+    if not (isinstance(stop_time, (int, float)) and math.isfinite(stop_time) and stop_time >= 0):
+        raise SimulationError(f"stop_time={stop_time!r}: must be finite and >= 0")
+    n = round(stop_time / dt)
+    if stop_time > 0 and n < 1:
+        raise SimulationError(f"stop_time={stop_time!r}: shorter than one step (dt={dt!r} s)")
+    if abs(n * dt - stop_time) > 1e-9 * max(dt, stop_time):
+        raise SimulationError(f"stop_time={stop_time!r}: not a whole number of steps of dt={dt!r} s "
+                              f"(the nearest is {n * dt!r})")
+    return n
+
+
 def _check_options(master: str, dt, time_grid: str) -> None:
     if time_grid not in TIME_GRIDS:
         raise SimulationError(f"time_grid={time_grid!r}: expected one of {', '.join(TIME_GRIDS)}")
@@ -276,11 +290,10 @@ class System:
             if not known:
                 raise SimulationError(f"{self.ssp}: not a known experiment; give stop_time")
             stop_time = experiments.get(known[0]).stop_time
-        if not (math.isfinite(stop_time) and stop_time >= 0):
-            raise SimulationError(f"stop_time={stop_time!r}: must be finite and >= 0")
+        step_count(stop_time, dt)
         plan = record_plan(instances, self.feeds, record)
         if keep:
-            _check_memory(int(round(stop_time / dt)) + 1, len(plan["fields"]), stop_time)
+            _check_memory(step_count(stop_time, dt) + 1, len(plan["fields"]), stop_time)
         with contextlib.ExitStack() as files:
             sink = None if keep else files.enter_context(csv_writer(output, plan["fields"], plan["units"]))
             result = self._run(instances, values, stop_time, plan, dt, master, progress, time_grid, sink)
@@ -297,7 +310,7 @@ class System:
                     _instantiate(inst, values[inst.name], stop_time)
                 except Exception as e:  # fmpy's FMICallException: the FMU logged why
                     raise SimulationError(" ".join([f"{inst.name}: initialisation failed: {e}", *inst.log])) from None
-            return stepping.run(instances, plan, int(round(stop_time / dt)), dt, master,
+            return stepping.run(instances, plan, step_count(stop_time, dt), dt, master,
                                 progress, time_grid, sink=sink)
         finally:
             for inst in instances:

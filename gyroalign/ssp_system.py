@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import difflib
 import io
+import math
 import os
+import re
 import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
+import numpy as np
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.ssd import read_ssd, read_ssv
@@ -237,13 +240,14 @@ def parameter_values(instances, ssv, parameters) -> dict:
         out[comp].append((var, typ, value))
     for comp, values in out.items():
         mv = {v.name: v for v in by_name[comp].md.modelVariables}
-        for var, typ, _value in values:
+        for var, typ, value in values:
             if var not in mv or mv[var].causality not in ("parameter", "input"):
                 settable = [f"{comp}.{n}" for n, v in mv.items() if v.causality in ("parameter", "input")]
                 raise SimulationError(f"parameter {comp}.{var}: no such parameter in {Path(by_name[comp].source).name}"
                                       + suggest(f"{comp}.{var}", settable))
             if typ is not None and typ != mv[var].type:
                 raise SimulationError(f"parameter {comp}.{var}: given as {typ}, FMU variable is {mv[var].type}")
+            convert(mv[var].type, value, f"{comp}.{var}", mv[var])  # every value checked before any run
     return out
 
 
@@ -254,14 +258,54 @@ def suggest(name: str, known: list[str]) -> str:
     return f"; did you mean {', '.join(close)}?" if close else ""
 
 
-def convert(typ: str, value, where: str):
+INT32 = (-2**31, 2**31 - 1)  # the range of an fmi2Integer
+BOOLEAN_TEXT = {"true": True, "false": False, "1": True, "0": False}
+
+
+def convert(typ: str, value, where: str, var=None):
+    """``value`` as an FMU variable of type ``typ`` takes it, or SimulationError naming ``where``:
+    a Real is a finite number, an Integer a whole number within int32 (never wrapped or cut), a
+    Boolean true/false/1/0 (text in any case, or a bool, or 0/1); ``var`` (an fmpy ModelVariable):
+    its min and max are checked too."""
+    def bad(reason: str):
+        return SimulationError(f"parameter {where}={value!r}: {reason}")
+
+    if typ == "String":
+        if not isinstance(value, str):
+            raise bad("not a valid String")
+        return value
+    if typ == "Boolean":
+        if isinstance(value, str) and value.strip().lower() in BOOLEAN_TEXT:
+            return BOOLEAN_TEXT[value.strip().lower()]
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, str) and _number(value) in (0.0, 1.0):
+            return bool(value)
+        raise bad("not a valid Boolean (true, false, 1 or 0)")
+    x = _number(value)
+    if x is None or not math.isfinite(x):
+        raise bad(f"not a valid {typ}" + ("" if x is None else " (not finite)"))
+    lo, hi = (float(var.min) if var is not None and var.min is not None else None,
+              float(var.max) if var is not None and var.max is not None else None)
+    if typ == "Integer":
+        if x != int(x) or isinstance(value, str) and not re.fullmatch(r"\s*[-+]?\d+\s*", value):
+            raise bad("not a whole number (an Integer)")
+        x = int(value) if isinstance(value, (str, int, np.integer)) else int(x)
+        lo, hi = max(INT32[0], lo if lo is not None else INT32[0]), min(INT32[1], hi if hi is not None else INT32[1])
+    if lo is not None and x < lo or hi is not None and x > hi:
+        allowed = f"[{_show(lo, typ)}, {_show(hi, typ)}]" if lo is not None and hi is not None else \
+            (f">= {_show(lo, typ)}" if lo is not None else f"<= {_show(hi, typ)}")
+        raise bad(f"out of range: must be in {allowed}")
+    return x
+
+
+def _number(value) -> float | None:
+    """``value`` (a number or its text; not a bool) as a float, or None."""
+    if isinstance(value, (bool, np.bool_)):
+        return None
     try:
-        if typ == "Real":
-            return float(value)
-        if typ == "Integer":
-            return int(value)
-        if typ == "Boolean":
-            return value.lower() in ("true", "1") if isinstance(value, str) else bool(value)
-        return str(value)
-    except (TypeError, ValueError):
-        raise SimulationError(f"parameter {where}={value!r}: not a valid {typ}") from None
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
+def _show(bound: float, typ: str) -> str:
+    return str(int(bound)) if typ == "Integer" else repr(bound)
