@@ -211,3 +211,29 @@ def test_bridge_refuses_bad_serialised_states(gyro_fmu, tmp_path):
     finally:
         a.free()
         twin.free()
+
+
+@pytest.mark.parametrize("filt", ["fuzzy_ekf", "bias_kf"])
+def test_the_models_own_invariants(filt):
+    """FuzzyEKF.check_state: a covariance that is not symmetric, or a negative variance, is refused."""
+    core = FuzzyEKF(filter=filt, meas_delay=2)
+    u = FuzzyEKF.input_starts()
+    u[FuzzyEKF.input_names().index("running")] = 1.0
+    for k in range(50):
+        core.step(k * DT, DT, u.tolist())
+    good = json.loads(core.get_state())
+    FuzzyEKF().set_state(json.dumps(good).encode())
+    for i, j, v in ((0, 1, 1e-3), (1, 1, -1e-3)):
+        bad = json.loads(json.dumps(good))
+        holder = dict(dict(bad["d"])["kf"]["d"]) if filt == "bias_kf" else dict(bad["d"])
+        P = holder["P"]
+        if filt == "bias_kf":
+            n = P["s"][1]
+            P["v"][i * n + j] = v
+        else:
+            P[i][j] = v
+        fresh = FuzzyEKF()
+        before = fresh.get_state()
+        with pytest.raises(S.StateError, match="is not symmetric with a non-negative diagonal"):
+            fresh.set_state(json.dumps(bad).encode())
+        assert fresh.get_state() == before

@@ -26,6 +26,7 @@ import numpy as np
 from ..common.core import Core
 from ..common.ports import ANGLE_LIMIT, EULER, EULER_MAX, EULER_MIN, Port
 from ..common.rotation import wrap_angle
+from ..common.state import StateError
 from . import ekf
 from .bias_kf import BiasKF
 from .fuzzy import fuzzy_weight
@@ -192,6 +193,18 @@ class FuzzyEKF(Core):
                       p["fk_lead"], p["fk_error_rest"] ** 2, p["motion_threshold"], p["motion_time"],
                       p["fk_error_rate"] ** 2, p["fk_lead_threshold"], p["fk_delay"], p["fk_colour_order"],
                       p["fk_ring_frequency"], p["fk_ring_damping"], p["fk_ring_gain"])
+
+    def check_state(self) -> None:
+        """The covariances are symmetric (to 1e-9 of their largest element) with a non-negative
+        diagonal; the delayed measurements are attitude triples."""
+        for name, P in (("P", np.array(self.P)), ("kf.P", None if self.kf is None else self.kf.P)):
+            if P is None:
+                continue
+            scale = float(np.abs(P).max()) if P.size else 0.0
+            if not (np.all(np.diag(P) >= 0) and np.all(np.abs(P - P.T) <= 1e-9 * scale)):
+                raise StateError(f"state: covariance {name} is not symmetric with a non-negative diagonal")
+        if not all(type(z) is list and len(z) == 3 and all(type(v) is float for v in z) for z in self.z_buffer):
+            raise StateError("state: z_buffer holds something other than attitude triples")
 
     def step(self, t: float, dt: float, u) -> np.ndarray:
         """One predict/update cycle with rate, att_meas and running held over [t, t + dt]."""
