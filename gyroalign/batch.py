@@ -19,9 +19,10 @@ and then records it as a worker crash (``KilledWorker: …``); a rerun into the 
 The table: one row per run — ``experiment``, the swept parameters, the seeds, ``status``,
 ``error``, ``<estimate>.<rms|max|drift>.<axis>`` of every attitude estimate against the truth
 (gyroalign/scoring.py: RMS and max |e| in °, drift in °/min), ``wall_s`` and the worker's ``pid``.
-With an output folder each finished row is appended to ``runs.jsonl`` as it arrives; a rerun into
-that folder skips the runs already there with status ok (the key: a hash of the run and the FMUs'
-GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``,
+One sweep at a time owns an output folder (``.sweep.lock`` while it runs; a second is refused, naming
+the first's pid and host). With an output folder each finished row is appended to ``runs.jsonl`` as
+it arrives; a rerun into that folder skips the runs already there with status ok (the key: a hash
+of the run and the FMUs' GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``,
 ``signals/<key>.parquet`` per run.
 """
 from __future__ import annotations
@@ -36,6 +37,7 @@ import logging
 import math
 import os
 import re
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -426,6 +428,66 @@ def _output_folder(out: Path) -> None:
         raise BatchError(f"output folder {str(out)!r}: {e.strerror or e}") from None
 
 
+LOCK = ".sweep.lock"  # in the output folder while a sweep owns it: {"pid", "host", "since"}
+
+
+class _FolderLock:
+    """One sweep at a time in an output folder: ``take`` creates LOCK (O_EXCL) or raises BatchError
+    saying which sweep holds it (a lock of a process that no longer runs on this host is taken
+    over); ``release`` removes it. Taken at most once."""
+
+    def __init__(self, out: Path):
+        self.path, self.held = out / LOCK, False
+
+    def take(self) -> None:
+        if self.held:
+            return
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder.get("host") == me["host"] and not _alive(holder.get("pid")):
+                    self.path.unlink(missing_ok=True)  # its sweep is gone
+                    continue
+                raise BatchError(f"output folder {str(self.path.parent)!r} is in use by another sweep (pid "
+                                 f"{holder.get('pid')} on {holder.get('host')}, since {holder.get('since')}); "
+                                 f"wait for it to end, or delete {str(self.path)!r} if it is gone") from None
+            except OSError as e:
+                raise BatchError(f"output folder {str(self.path.parent)!r}: {e.strerror or e}") from None
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return
+        raise BatchError(f"output folder {str(self.path.parent)!r}: could not take {LOCK}")
+
+    def _holder(self) -> dict:
+        try:
+            d = json.loads(self.path.read_text())
+            return d if isinstance(d, dict) else {}
+        except (OSError, ValueError):
+            return {}
+
+    def release(self) -> None:
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+
+
+def _alive(pid) -> bool:
+    """Whether process ``pid`` runs on this host (True when it cannot be told)."""
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 def check_signals(runs: list[Run], signals: list[str]) -> list[str]:
     """The scalar connector names ``signals`` ask for (``name[*]``: every element), BatchError with
     the close names for one that the runs' systems do not have."""
@@ -461,6 +523,18 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     if out is not None:
         _check_output_folder(out)
     signals = check_signals(runs, signals) if signals else None
+    lock = _FolderLock(out) if out is not None else None
+    try:
+        if out is not None and out.is_dir():
+            lock.take()  # before the journal is read: a second sweep cannot start on the same runs
+        return _run_locked(runs, out, signals, workers, scheduler, show_progress, lock)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_locked(runs, out, signals, workers, scheduler, show_progress, lock) -> pd.DataFrame:
+    """``run`` with the output folder's lock held (or taken as soon as the folder is made)."""
     done = {k: row for k, row in (read_journal(out) if out else {}).items() if row.get("status") == "ok"}
     todo = [r for r in runs if r.key not in done]
     rows = dict(done)
@@ -469,6 +543,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
             signal_dir = str(out / SIGNALS) if signals else None
             if out is not None:
                 _output_folder(out)
+                lock.take()
             if signal_dir:
                 os.makedirs(signal_dir, exist_ok=True)
                 _clear_partial_signals(signal_dir, todo)
@@ -479,6 +554,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     _uniform(table, swept_names(runs))
     if out is not None:
         _output_folder(out)  # made above, or read from; but not yet for a batch of no runs
+        lock.take()
         atomic_write(out / TABLE_CSV, table.to_csv(index=False))
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)

@@ -3,6 +3,9 @@ the master's conversion (no int32 wrap, no cut fraction, no loose Boolean), --se
 parameters=, --seeds and seed triples in a sweep plan, and a stop time shorter than one step."""
 from __future__ import annotations
 
+import json
+import os
+import socket
 import subprocess
 import sys
 
@@ -92,3 +95,25 @@ def test_cli_seeds_beyond_int32_are_one_line(pitch, tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode != 0 and "gyro.seed=4294967297: out of range" in p.stderr, p.stderr[-1500:]
     assert "Traceback" not in p.stderr and not (tmp_path / "out" / "runs.csv").exists()
+
+
+def test_a_folder_held_by_a_running_sweep_is_refused(pitch, tmp_path):
+    """The lock of a live sweep (this process stands in for it) refuses a second sweep before it
+    reads the journal or starts a cluster, naming the holder; the lock stays the holder's."""
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = {"pid": os.getpid(), "host": socket.gethostname(), "since": "earlier"}
+    (out / batch.LOCK).write_text(json.dumps(holder))
+    runs = batch.plan(pitch, stop_time=0.1)
+    with pytest.raises(batch.BatchError, match=rf"in use by another sweep \(pid {os.getpid()} on "):
+        batch.run(runs, out, workers=1)
+    assert json.loads((out / batch.LOCK).read_text()) == holder and not (out / "runs.jsonl").exists()
+
+
+def test_a_lock_left_by_a_sweep_that_is_gone_is_taken_over(pitch, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (out / batch.LOCK).write_text(json.dumps({"pid": int(gone.stdout), "host": socket.gethostname(), "since": "x"}))
+    table = batch.run(batch.plan(pitch, stop_time=0.1), out, workers=1)
+    assert list(table["status"]) == ["ok"] and not (out / batch.LOCK).exists()
