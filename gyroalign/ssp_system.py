@@ -259,6 +259,7 @@ def suggest(name: str, known: list[str]) -> str:
 
 
 INT32 = (-2**31, 2**31 - 1)  # the range of an fmi2Integer
+SHOW_LIMIT = 200  # characters of a value shown in a message
 BOOLEAN_TEXT = {"true": True, "false": False, "1": True, "0": False}
 
 
@@ -268,7 +269,9 @@ def convert(typ: str, value, where: str, var=None):
     Boolean true/false/1/0 (text in any case, or a bool, or 0/1); ``var`` (an fmpy ModelVariable):
     its min and max are checked too."""
     def bad(reason: str):
-        return SimulationError(f"parameter {where}={value!r}: {reason}")
+        text = repr(value)
+        shown = text if len(text) <= SHOW_LIMIT else f"{text[:SHOW_LIMIT]}… ({len(text)} characters)"
+        return SimulationError(f"parameter {where}={shown}: {reason}")
 
     if typ == "String":
         if not isinstance(value, str):

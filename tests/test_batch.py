@@ -49,14 +49,16 @@ def test_a_two_worker_batch_equals_serial_runs_bit_for_bit(pitch, tmp_path):
 
 
 def test_a_failed_run_is_recorded_and_the_others_finish(pitch, scheduler, tmp_path):
-    runs = batch.plan(pitch, grid={"gyro.adc_bits": [16, "sixteen"]}, seeds=[1, 2], stop_time=T)
+    """A value the master takes but the model refuses (a derived condition: adc_max must exceed
+    adc_min) fails its runs at initialisation; values no FMU would take are refused by the plan
+    (tests/test_entry_values.py)."""
+    runs = batch.plan(pitch, grid={"gyro.adc_min": [0.0, 5.0]}, seeds=[1, 2], stop_time=T)
     table = batch.run(runs, tmp_path, scheduler=scheduler)
     assert list(table["status"]) == ["ok", "ok", "error", "error"]
     assert table["error"].iloc[2].startswith("SimulationError: gyro: initialisation failed")
-    assert "gyro.adc_bits='sixteen'" in table["error"].iloc[3]
+    assert "parameter adc_max=5.0: must exceed adc_min=5.0" in table["error"].iloc[3]
     assert table[SCORES].iloc[:2].notna().all().all() and table[SCORES].iloc[2:].isna().all().all()
-    # a number list with a text value in it: the column as text, so that the Parquet table is written too
-    assert list(pd.read_parquet(tmp_path / "runs.parquet")["gyro.adc_bits"]) == ["16", "16", "sixteen", "sixteen"]
+    assert list(pd.read_parquet(tmp_path / "runs.parquet")["gyro.adc_min"]) == [0.0, 0.0, 5.0, 5.0]
     assert (tmp_path / "summary.png").is_file()
 
 

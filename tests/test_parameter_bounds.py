@@ -45,3 +45,18 @@ def test_corners_of_the_ranges_stay_finite(filt):
             u = np.concatenate([rate * rng.uniform(-1, 1, 3), att * rng.uniform(-1, 1, 3), [float(k > 100)]])
             y = c.step(k * 0.01, 0.01, u.tolist())
             assert np.all(np.isfinite(y)), (trial, k, kw)
+
+
+def test_a_long_value_is_cut_in_the_message_with_its_length():
+    big = "x" * 10**6
+    for n in system.COMPONENTS:
+        cls = system.core_class(n)
+        for p in ports.of(cls.PORTS, "parameter"):
+            if p.type == "String" and p.name != "csv_path":
+                with pytest.raises(ParameterError) as e:
+                    cls(**{p.name: big})
+                assert len(str(e.value)) < 1000 and f"({len(repr(big))} characters)" in str(e.value), (n, p.name)
+    from gyroalign.ssp_system import SimulationError, convert
+
+    with pytest.raises(SimulationError, match=r"\(1000002 characters\): not a valid Integer"):
+        convert("Integer", big, "gyro.seed")

@@ -54,10 +54,13 @@ class InputError(_BadValue):
     kind = "input"
 
 
+SHOW_LIMIT = 200  # characters of a value shown in a message
+
+
 def _show(value) -> str:
-    if isinstance(value, np.ndarray):
-        return np.array2string(value, precision=6, separator=", ")
-    return repr(value)
+    """``value`` for a message: an array to 6 digits; any text longer than SHOW_LIMIT cut, with its length."""
+    text = np.array2string(value, precision=6, separator=", ") if isinstance(value, np.ndarray) else repr(value)
+    return text if len(text) <= SHOW_LIMIT else f"{text[:SHOW_LIMIT]}… ({len(text)} characters)"
 
 
 def parse_params(ports, given: dict) -> dict:
