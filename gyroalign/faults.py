@@ -13,7 +13,8 @@ Cases per FMU (each in a fresh instance, through fmpy, one worker process per FM
 - state: the FMI 2.0 state machine (set a fixed parameter after initialisation, set an output,
   doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h beyond the largest
   step, a step past the stop time, a bad input without ``discard_bad_input`` (fmi2Error), h = 2T
-  equal to two steps of T).
+  equal to two steps of T) and FMU states (a serialised round trip repeats a step bit for bit; a
+  state with one byte flipped or a pickle for its payload is refused, the run unchanged).
 
 Every case also checks that no output is ever NaN or infinite. ``python -m gyroalign faults``
 writes the table (results/faults.md).
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 import subprocess
 import sys
 from dataclasses import asdict, dataclass
@@ -124,12 +126,16 @@ def input_cases(name: str) -> list[Case]:
 
 STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
                "h = 0", "h < 0", "h = 1e9 s", "step past stopTime", "bad input by default",
-               "h = 2 T equals two steps")
+               "FMU state: a corrupt byte", "FMU state: a pickle", "h = 2 T equals two steps",
+               "FMU state: serialised round trip")
+
+
+OK_STATE_CASES = ("h = 2 T equals two steps", "FMU state: serialised round trip")
 
 
 def state_cases(name: str) -> list[Case]:
     has_inputs = bool(system.core_class(name).input_names())
-    return [Case(name, "state", c, None, "ok" if c.startswith("h = 2 T") else "error") for c in STATE_CASES
+    return [Case(name, "state", c, None, "ok" if c in OK_STATE_CASES else "error") for c in STATE_CASES
             if has_inputs or c != "bad input by default"]
 
 
@@ -259,6 +265,8 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
         return r.step(0, h=h)
     if case == "step past stopTime":
         return r.step(0, h=(STEPS + 1) * system.DT)  # the stop time is STEPS steps
+    if case.startswith("FMU state"):
+        return _fmu_state_case(r, case, clean)
     if case == "bad input by default":
         u = r.ref.u[0].copy()
         u[0] = math.nan
@@ -278,6 +286,28 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
     finally:
         q.free()
     return "OK" if (s0, s1, same) == ("OK", "OK", True) else f"two samples differ from 2 steps ({s0}, {s1})"
+
+
+def _fmu_state_case(r: _Run, case: str, clean: np.ndarray) -> str:
+    """A state taken after step 0, serialised: set back after step 1 it repeats step 1 bit for bit;
+    with one byte flipped (or a pickle for its payload) it is refused and the run goes on as the
+    undisturbed one (the status of the refusal, else what differed)."""
+    fmu = r.runner.fmu
+    r.step(0)
+    blob = bytes(fmu.serializeFMUstate(fmu.getFMUstate()))
+    r.step(1)
+    if case == "FMU state: serialised round trip":
+        s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(blob))
+        r.step(1)
+        return s if s != "OK" or np.array_equal(r.outputs(), clean[1]) else "repeated step differs"
+    bad = bytearray(blob)
+    if case == "FMU state: a corrupt byte":
+        bad[len(bad) // 2] ^= 0x04
+    else:
+        bad[24:] = pickle.dumps({"not": "a state"})  # after the bridge's 24-byte header
+    s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(bytes(bad)))
+    r.step(2)
+    return s if np.array_equal(r.outputs(), clean[2]) else f"{s}, and the run changed"
 
 
 def worker(name: str, fmu: str, out: str) -> None:
