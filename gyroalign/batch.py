@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import hashlib
 import io
 import itertools
@@ -401,6 +402,22 @@ def _journal(out: Path):
     return f
 
 
+def append_line(f, line: str) -> None:
+    """Append ``line`` to the open file ``f`` whole or not at all (a short write is cut back off);
+    BatchError naming the file if it cannot be written (a full disk: a rerun computes the row again)."""
+    f.flush()
+    fd, data = f.fileno(), line.encode()
+    end = os.lseek(fd, 0, os.SEEK_END)
+    try:
+        if os.write(fd, data) != len(data):
+            raise OSError(errno.ENOSPC, "short write (disk full?)")
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, end)
+        raise BatchError(f"journal {f.name}: {e.strerror or e}: the row of this run is not recorded (a rerun "
+                         f"computes it again)") from None
+
+
 def _json(v):
     return v.item() if isinstance(v, np.generic) else str(v)
 
@@ -555,11 +572,15 @@ def _run_locked(runs, out, signals, workers, scheduler, show_progress, lock) -> 
     if out is not None:
         _output_folder(out)  # made above, or read from; but not yet for a batch of no runs
         lock.take()
-        atomic_write(out / TABLE_CSV, table.to_csv(index=False))
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)
-        atomic_write(out / TABLE_PARQUET, buf.getvalue())
-        atomic_write(out / SUMMARY, summary_plot(table, swept_names(runs)))
+        for name, data in ((TABLE_CSV, table.to_csv(index=False)), (TABLE_PARQUET, buf.getvalue()),
+                           (SUMMARY, summary_plot(table, swept_names(runs)))):
+            try:
+                atomic_write(out / name, data)
+            except OSError as e:
+                raise BatchError(f"{out / name}: {e.strerror or e} (the runs are in {out / JOURNAL}: a rerun "
+                                 f"writes the tables)") from None
     return table
 
 
@@ -587,8 +608,7 @@ def _run_all(c, todo: list[Run], signals, signal_dir, journal, rows: dict, show_
     def record(row):
         rows[row["key"]] = row
         if journal:
-            journal.write(json.dumps(row, default=_json) + "\n")
-            journal.flush()
+            append_line(journal, json.dumps(row, default=_json) + "\n")
 
     top_up()
     for fut in progress.bar(done_futures, total=len(todo), desc="runs", enabled=show_progress):

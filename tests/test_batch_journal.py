@@ -1,0 +1,25 @@
+"""Journal lines are written whole or not at all, and a disk that cannot take them is one line
+naming the file (gyroalign.batch.append_line)."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from gyroalign import batch
+
+
+def test_a_short_write_is_cut_back_off(tmp_path, monkeypatch):
+    (tmp_path / batch.JOURNAL).write_text('{"key": "a"}\n')
+    real = os.write
+    monkeypatch.setattr(batch.os, "write", lambda fd, data: real(fd, data[: len(data) // 2]))
+    with batch._journal(tmp_path) as f, pytest.raises(batch.BatchError, match=r"journal .*runs\.jsonl: short write"):
+        batch.append_line(f, '{"key": "b", "status": "ok"}\n')
+    monkeypatch.undo()
+    assert (tmp_path / batch.JOURNAL).read_text() == '{"key": "a"}\n'
+    assert set(batch.read_journal(tmp_path)) == {"a"}
+
+
+def test_a_full_disk_is_one_line():
+    with open("/dev/full", "a+") as f, pytest.raises(batch.BatchError, match="No space left on device"):
+        batch.append_line(f, "x\n")
