@@ -120,7 +120,8 @@ def _replace(core: dict, name: str, node) -> None:
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda c: dict(c["d"])["p"]["d"].append(["adc_bits", 99]), "parameter adc_bits=99: out of range"),
+    (lambda c: dict(c["d"])["p"]["d"].append(["adc_bits", 99]), "parameter adc_bits: the value 16.0 is not the "
+     "model's 99"),
     (lambda c: _replace(c, "rng", {"o": "os:system", "d": []}), "'os:system' is not a class of this model"),
     (lambda c: _replace(c, "rng", {"rng": {"bit_generator": "MT19937", "state": {}}}), "PCG64"),
     (lambda c: _replace(c, "Phi", {"a": "<f8", "s": [2, 2], "v": [1.0, 0.0, 0.0, 1.0]}), "state.Phi: array"),
@@ -141,7 +142,13 @@ def test_parameters_must_be_the_models(gyro_states):
     v = np.frombuffer(base64.b64decode(d["values"]), dtype=np.float64).copy()
     v[s._names.index("temp_ambient")] += 1.0
     assert s._set_fmu_state(_seal(dict(d, values=base64.b64encode(v.tobytes()).decode()))) == ERROR
-    assert "parameter temp_ambient" in s.log_queue[-1].msg
+    assert "parameter temp_ambient: the value" in s.log_queue[-1].msg
+    # both agree, but out of range: the model's own check names it
+    v = np.frombuffer(base64.b64decode(d["values"]), dtype=np.float64).copy()
+    v[s._names.index("adc_bits")] = 99
+    dict(d["core"]["d"])["p"]["d"].append(["adc_bits", 99])
+    assert s._set_fmu_state(_seal(dict(d, values=base64.b64encode(v.tobytes()).decode()))) == ERROR
+    assert "parameter adc_bits=99: out of range" in s.log_queue[-1].msg
 
 
 def test_a_state_holds_no_code():

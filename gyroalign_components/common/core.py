@@ -54,6 +54,13 @@ class InputError(_BadValue):
     kind = "input"
 
 
+def _same(a, b) -> bool:
+    """Whether two parameter values are equal (strings, numbers, arrays; bit for bit)."""
+    if isinstance(a, str) or isinstance(b, str):
+        return type(a) is type(b) and a == b
+    return np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
 SHOW_LIMIT = 200  # characters of a value shown in a message
 
 
@@ -200,12 +207,17 @@ class Core:
         self.__dict__ = self.checked_state(_state.loads(state))
 
     @classmethod
-    def checked_state(cls, data) -> dict:
-        """The attribute dict encoded in the JSON value ``data``, checked as ``set_state`` says."""
+    def checked_state(cls, data, params: dict | None = None) -> dict:
+        """The attribute dict encoded in the JSON value ``data``, checked as ``set_state`` says;
+        ``params`` (keyword parameters as the constructor takes them): the state's must equal them."""
         classes = _state.package_classes(cls.__module__.split(".")[0], sys.modules)
         d = _state.decode(data, classes)
         if type(d) is not dict or type(d.get("p")) is not dict:
             raise _state.StateError("state: not a state of a model core (no parameters)")
+        for name, v in (params or {}).items():
+            if name not in d["p"] or not _same(v, d["p"][name]):
+                raise _state.StateError(f"parameter {name}: the value {_show(v)} is not the model's "
+                                        f"{_show(d['p'].get(name))}")
         template = cls(**d["p"])
         _state.check_layout(d, template.__dict__)
         template.__dict__ = d

@@ -408,8 +408,9 @@ class CoreSlave(Fmi2Slave):
             raise bad(f"model state {'missing' if core is None else 'present'} in FMI state {phase}")
         if core is not None:
             core = self.CORE.__new__(self.CORE)
-            core.__dict__ = self.CORE.checked_state(d["core"])
-            self._check_agrees(core, values, strings)
+            core.__dict__ = self.CORE.checked_state(d["core"], self._parameters(values, strings))
+            if not np.array_equal(values[self._out], np.asarray(core.y, dtype=float)):
+                raise bad("outputs: not the model's outputs")
         return {"_phase": phase, "_t0": t0, "_t": t, "_k": k, "_stop": stop, "_error": error, "_s": strings,
                 "_core": core, "values": values}
 
@@ -430,15 +431,6 @@ class CoreSlave(Fmi2Slave):
                     or r == self._init_error and x not in (0.0, 1.0):
                 raise bad(f"{self._names[r]}={x!r}: not a value this {kind} variable can hold")
         return values
-
-    def _check_agrees(self, core, values, strings) -> None:
-        """StateError unless the parameter slots are the core's parameters and the outputs its y."""
-        for name, v in self._parameters(values, strings).items():
-            if not np.array_equal(np.asarray(v, dtype=object if isinstance(v, str) else float),
-                                  np.asarray(core.p[name], dtype=object if isinstance(v, str) else float)):
-                raise _state.StateError(f"parameter {name}: the value {v!r} is not the model's {core.p[name]!r}")
-        if not np.array_equal(values[self._out], np.asarray(core.y, dtype=float)):
-            raise _state.StateError("outputs: not the model's outputs")
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
