@@ -350,10 +350,11 @@ def report(rows: list[Case]) -> str:
     """results/faults.md: a summary per FMU and kind, then every case that failed (or all of them)."""
     lines = ["# Fault injection", "",
              "Written by `python -m gyroalign faults` (gyroalign/faults.py): every parameter and input of every",
-             "FMU from its port declaration, and the FMI state machine; each case in a fresh instance through",
-             "fmpy. A case passes when a bad value gets the expected status (parameter: fmi2Error at",
-             "initialisation; input: fmi2Discard, then the run continues bit for bit as if the bad input had",
-             "never come), the message names the variable, and no output is ever NaN or infinite.", "",
+             "FMU from its port declaration, the FMI state machine, step sizes, stopTime and FMU states; each",
+             "case in a fresh instance through fmpy. A case passes when a bad value gets the expected status",
+             "(parameter: fmi2Error at initialisation; input, with discard_bad_input: fmi2Discard, then the run",
+             "continues bit for bit as if the bad input had never come; by default fmi2Error), the message names",
+             "the variable, and no output is ever NaN or infinite.", "",
              "| FMU | kind | cases | passed | silently accepted | NaN/Inf out | unnamed messages | not recovered |",
              "|---|---|---|---|---|---|---|---|"]
     for n in dict.fromkeys(r.component for r in rows):
