@@ -11,7 +11,7 @@ a list; ``{"t": [...]}`` tuple; ``{"d": [[key, value], ...]}`` dict; ``{"a": dty
 
 ``check_layout`` compares a decoded tree with a template (the same core freshly built from the
 same parameters): the same types, keys, lengths, dtypes and shapes everywhere, except where the
-template holds None (an attribute made later).
+template holds None (an attribute made later); a NumPy float64 or int64 scalar counts as a float or int.
 """
 from __future__ import annotations
 
@@ -166,11 +166,17 @@ def package_classes(package: str, modules: dict) -> dict:
     return out
 
 
+def _kind(x) -> type:
+    """The type ``check_layout`` compares: a NumPy float64 or int64 scalar counts as a float or int."""
+    t = type(x)
+    return float if t is np.float64 else int if t is np.int64 else t
+
+
 def check_layout(got, template, where: str = "state") -> None:
     """StateError unless ``got`` has ``template``'s layout (module doc)."""
     if template is None:
         return
-    if type(got) is not type(template):
+    if _kind(got) is not _kind(template):
         raise StateError(f"{where}: a {type(got).__name__} where the model holds a {type(template).__name__}")
     if isinstance(template, np.ndarray):
         if got.dtype != template.dtype or got.shape != template.shape:
