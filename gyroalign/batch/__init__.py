@@ -19,9 +19,10 @@ and then records it as a worker crash (``KilledWorker: …``); a rerun into the 
 The table: one row per run — ``experiment``, the swept parameters, the seeds, ``status``,
 ``error``, ``<estimate>.<rms|max|drift>.<axis>`` of every attitude estimate against the truth
 (gyroalign/scoring.py: RMS and max |e| in °, drift in °/min), ``wall_s`` and the worker's ``pid``.
-With an output folder each finished row is appended to ``runs.jsonl`` as it arrives; a rerun into
-that folder skips the runs already there with status ok (the key: a hash of the run and the FMUs'
-GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``,
+One sweep at a time owns an output folder (``.sweep.lock`` while it runs; a second is refused, naming
+the first's pid and host). With an output folder each finished row is appended to ``runs.jsonl`` as
+it arrives; a rerun into that folder skips the runs already there with status ok (the key: a hash
+of the run and the FMUs' GUIDs). At the end: ``runs.csv``, ``runs.parquet``, ``summary.png``; with ``signals``,
 ``signals/<key>.parquet`` per run.
 """
 from gyroalign.batch.engine import (

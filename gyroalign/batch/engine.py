@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import io
 import itertools
 import json
 import logging
 import math
 import os
+import socket
+import time
 from pathlib import Path
 
 import numpy as np
@@ -181,6 +184,82 @@ def _output_folder(out: Path) -> None:
         raise BatchError(f"output folder {str(out)!r}: {e.strerror or e}") from None
 
 
+def append_line(f, line: str) -> None:
+    """Append ``line`` to the open file ``f`` whole or not at all (a short write is cut back off);
+    BatchError naming the file if it cannot be written (a full disk: a rerun computes the row again)."""
+    f.flush()
+    fd, data = f.fileno(), line.encode()
+    end = os.lseek(fd, 0, os.SEEK_END)
+    try:
+        if os.write(fd, data) != len(data):
+            raise OSError(errno.ENOSPC, "short write (disk full?)")
+    except OSError as e:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, end)
+        raise BatchError(f"journal {f.name}: {e.strerror or e}: the row of this run is not recorded (a rerun "
+                         f"computes it again)") from None
+
+
+LOCK = ".sweep.lock"  # in the output folder while a sweep owns it: {"pid", "host", "since"}
+
+
+class _FolderLock:
+    """One sweep at a time in an output folder: ``take`` creates LOCK (O_EXCL) or raises BatchError
+    saying which sweep holds it (a lock of a process that no longer runs on this host is taken
+    over); ``release`` removes it. Taken at most once."""
+
+    def __init__(self, out: Path):
+        self.path, self.held = out / LOCK, False
+
+    def take(self) -> None:
+        if self.held:
+            return
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder.get("host") == me["host"] and not _alive(holder.get("pid")):
+                    self.path.unlink(missing_ok=True)  # its sweep is gone
+                    continue
+                raise BatchError(f"output folder {str(self.path.parent)!r} is in use by another sweep (pid "
+                                 f"{holder.get('pid')} on {holder.get('host')}, since {holder.get('since')}); "
+                                 f"wait for it to end, or delete {str(self.path)!r} if it is gone") from None
+            except OSError as e:
+                raise BatchError(f"output folder {str(self.path.parent)!r}: {e.strerror or e}") from None
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return
+        raise BatchError(f"output folder {str(self.path.parent)!r}: could not take {LOCK}")
+
+    def _holder(self) -> dict:
+        try:
+            d = json.loads(self.path.read_text())
+            return d if isinstance(d, dict) else {}
+        except (OSError, ValueError):
+            return {}
+
+    def release(self) -> None:
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+
+
+def _alive(pid) -> bool:
+    """Whether process ``pid`` runs on this host (True when it cannot be told)."""
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 def check_signals(runs: list[Run], signals: list[str]) -> list[str]:
     """The scalar connector names ``signals`` ask for (``name[*]``: every element), BatchError with
     the close names for one that the runs' systems do not have."""
@@ -216,6 +295,18 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     if out is not None:
         _check_output_folder(out)
     signals = check_signals(runs, signals) if signals else None
+    lock = _FolderLock(out) if out is not None else None
+    try:
+        if out is not None and out.is_dir():
+            lock.take()  # before the journal is read: a second sweep cannot start on the same runs
+        return _run_locked(runs, out, signals, workers, scheduler, show_progress, lock)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_locked(runs, out, signals, workers, scheduler, show_progress, lock) -> pd.DataFrame:
+    """``run`` with the output folder's lock held (or taken as soon as the folder is made)."""
     done = {k: row for k, row in (read_journal(out) if out else {}).items() if row.get("status") == "ok"}
     todo = [r for r in runs if r.key not in done]
     rows = dict(done)
@@ -224,6 +315,7 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
             signal_dir = str(out / SIGNALS) if signals else None
             if out is not None:
                 _output_folder(out)
+                lock.take()
             if signal_dir:
                 os.makedirs(signal_dir, exist_ok=True)
                 _clear_partial_signals(signal_dir, todo)
@@ -234,11 +326,16 @@ def run(runs: list[Run], out: str | os.PathLike | None = None, signals: list[str
     _uniform(table, swept_names(runs))
     if out is not None:
         _output_folder(out)  # made above, or read from; but not yet for a batch of no runs
-        atomic_write(out / TABLE_CSV, table.to_csv(index=False))
+        lock.take()
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)
-        atomic_write(out / TABLE_PARQUET, buf.getvalue())
-        atomic_write(out / SUMMARY, summary_plot(table, swept_names(runs)))
+        for name, data in ((TABLE_CSV, table.to_csv(index=False)), (TABLE_PARQUET, buf.getvalue()),
+                           (SUMMARY, summary_plot(table, swept_names(runs)))):
+            try:
+                atomic_write(out / name, data)
+            except OSError as e:
+                raise BatchError(f"{out / name}: {e.strerror or e} (the runs are in {out / JOURNAL}: a rerun "
+                                 f"writes the tables)") from None
     return table
 
 
@@ -266,8 +363,7 @@ def _run_all(c, todo: list[Run], signals, signal_dir, journal, rows: dict, show_
     def record(row):
         rows[row["key"]] = row
         if journal:
-            journal.write(json.dumps(row, default=_json) + "\n")
-            journal.flush()
+            append_line(journal, json.dumps(row, default=_json) + "\n")
 
     top_up()
     for fut in progress.bar(done_futures, total=len(todo), desc="runs", enabled=show_progress):

@@ -7,11 +7,14 @@ Cases per FMU (each in a fresh instance, through fmpy, one worker process per FM
   fmi2ExitInitializationMode naming the variable when the value is outside the port's range;
   a value inside it initialises (or fails a derived condition with a message naming it).
 - input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step 10 of a
-  run driven by the component's reference inputs. Expected: fmi2Discard naming the input; then
-  the good input of step 10 again: the rest of the run equals the undisturbed run bit for bit.
+  run driven by the component's reference inputs, with ``discard_bad_input`` true. Expected:
+  fmi2Discard naming the input; then the good input of step 10 again: the rest of the run equals
+  the undisturbed run bit for bit. (By default a bad input is an fmi2Error: a state case.)
 - state: the FMI 2.0 state machine (set a fixed parameter after initialisation, set an output,
-  doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h = T/2, h not a
-  multiple of T, h = 2T equal to two steps of T).
+  doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h beyond the largest
+  step, a step past the stop time, a bad input without ``discard_bad_input`` (fmi2Error), h = 2T
+  equal to two steps of T) and FMU states (a serialised round trip repeats a step bit for bit; a
+  state with one byte flipped or a pickle for its payload is refused, the run unchanged).
 
 Every case also checks that no output is ever NaN or infinite. ``python -m gyroalign faults``
 writes the table (results/faults.md).
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 import subprocess
 import sys
 from dataclasses import asdict, dataclass
@@ -29,6 +33,7 @@ import numpy as np
 
 from gyroalign import progress, system
 from gyroalign.validation import validate
+from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT
 
 STEPS, BAD_STEP = 20, 10  # steps per run; the step whose input is bad
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -120,11 +125,18 @@ def input_cases(name: str) -> list[Case]:
 
 
 STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
-               "h = 0", "h < 0", "h = T/2", "h = 1.5 T", "h = 2 T equals two steps")
+               "h = 0", "h < 0", "h = 1e9 s", "step past stopTime", "bad input by default",
+               "FMU state: a corrupt byte", "FMU state: a pickle", "h = 2 T equals two steps",
+               "FMU state: serialised round trip")
+
+
+OK_STATE_CASES = ("h = 2 T equals two steps", "FMU state: serialised round trip")
 
 
 def state_cases(name: str) -> list[Case]:
-    return [Case(name, "state", c, None, "ok" if c.startswith("h = 2 T") else "error") for c in STATE_CASES]
+    has_inputs = bool(system.core_class(name).input_names())
+    return [Case(name, "state", c, None, "ok" if c in OK_STATE_CASES else "error") for c in STATE_CASES
+            if has_inputs or c != "bad input by default"]
 
 
 def cases(name: str) -> list[Case]:
@@ -161,7 +173,7 @@ class _Run:
     def init(self, extra: dict | None = None) -> str:
         fmu = self.runner.fmu
         params = {**validate.scalar_params(self.name, validate.reference_params(self.name)), **(extra or {})}
-        s = self.call(fmu.setupExperiment, None, 0.0)
+        s = self.call(fmu.setupExperiment, None, 0.0, STEPS * system.DT)
         s = s if s != "OK" else self.call(fmu.enterInitializationMode)
         if s == "OK":
             for n, x in params.items():
@@ -210,7 +222,7 @@ def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
                     ys.append(r.outputs())
                 c.finite = bool(np.isfinite(ys).all())
         elif c.kind == "input":
-            r.init()
+            r.init({DISCARD_BAD_INPUT: True})
             ys = []
             for k in range(STEPS):
                 if k == BAD_STEP:  # the good row, then the bad element as the host would set it (raw)
@@ -248,9 +260,17 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
         r.step(0)
         r.call(fmu.terminate)
         return r.step(1)
-    h = {"h = 0": 0.0, "h < 0": -system.DT, "h = T/2": system.DT / 2, "h = 1.5 T": 1.5 * system.DT}.get(case)
+    h = {"h = 0": 0.0, "h < 0": -system.DT, "h = 1e9 s": 1e9}.get(case)
     if h is not None:
         return r.step(0, h=h)
+    if case == "step past stopTime":
+        return r.step(0, h=(STEPS + 1) * system.DT)  # the stop time is STEPS steps
+    if case.startswith("FMU state"):
+        return _fmu_state_case(r, case, clean)
+    if case == "bad input by default":
+        u = r.ref.u[0].copy()
+        u[0] = math.nan
+        return r.step(0, u=u)
     # h = 2 T: one communication step of two samples equals two steps of one (inputs held)
     s0 = r.step(0)
     r.runner.set(r.ins, r.ref.u[1])
@@ -266,6 +286,28 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
     finally:
         q.free()
     return "OK" if (s0, s1, same) == ("OK", "OK", True) else f"two samples differ from 2 steps ({s0}, {s1})"
+
+
+def _fmu_state_case(r: _Run, case: str, clean: np.ndarray) -> str:
+    """A state taken after step 0, serialised: set back after step 1 it repeats step 1 bit for bit;
+    with one byte flipped (or a pickle for its payload) it is refused and the run goes on as the
+    undisturbed one (the status of the refusal, else what differed)."""
+    fmu = r.runner.fmu
+    r.step(0)
+    blob = bytes(fmu.serializeFMUstate(fmu.getFMUstate()))
+    r.step(1)
+    if case == "FMU state: serialised round trip":
+        s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(blob))
+        r.step(1)
+        return s if s != "OK" or np.array_equal(r.outputs(), clean[1]) else "repeated step differs"
+    bad = bytearray(blob)
+    if case == "FMU state: a corrupt byte":
+        bad[len(bad) // 2] ^= 0x04
+    else:
+        bad[24:] = pickle.dumps({"not": "a state"})  # after the bridge's 24-byte header
+    s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(bytes(bad)))
+    r.step(2)
+    return s if np.array_equal(r.outputs(), clean[2]) else f"{s}, and the run changed"
 
 
 def worker(name: str, fmu: str, out: str) -> None:
@@ -309,10 +351,11 @@ def report(rows: list[Case]) -> str:
     lines = ["# Fault injection", "",
              "Written by `python -m gyroalign faults` (gyroalign/validation/faults.py): every parameter and input of "
              "every",
-             "FMU from its port declaration, and the FMI state machine; each case in a fresh instance through",
-             "fmpy. A case passes when a bad value gets the expected status (parameter: fmi2Error at",
-             "initialisation; input: fmi2Discard, then the run continues bit for bit as if the bad input had",
-             "never come), the message names the variable, and no output is ever NaN or infinite.", "",
+             "FMU from its port declaration, the FMI state machine, step sizes, stopTime and FMU states; each",
+             "case in a fresh instance through fmpy. A case passes when a bad value gets the expected status",
+             "(parameter: fmi2Error at initialisation; input, with discard_bad_input: fmi2Discard, then the run",
+             "continues bit for bit as if the bad input had never come; by default fmi2Error), the message names",
+             "the variable, and no output is ever NaN or infinite.", "",
              "| FMU | kind | cases | passed | silently accepted | NaN/Inf out | unnamed messages | not recovered |",
              "|---|---|---|---|---|---|---|---|"]
     for n in dict.fromkeys(r.component for r in rows):
