@@ -83,16 +83,18 @@ def _c_string(text: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def bridge_config(ident: str, guid: str, module: str, py: dict) -> str:
-    """The header both C files are compiled with: what the FMU is and which Python it runs."""
+def bridge_config(ident: str, guid: str, package: str, module: str, py: dict) -> str:
+    """The header both C files are compiled with: what the FMU is (its private package and slave
+    module in resources/) and which Python it runs."""
     paths = ", ".join(_c_string(p) for p in py["path"])
     return (f"#define GA_MODEL_IDENTIFIER {_c_string(ident)}\n#define GA_GUID {_c_string(guid)}\n"
+            f"#define GA_PACKAGE {_c_string(package)}\n"
             f"#define GA_SLAVE_MODULE {_c_string(module)}\n#define GA_PYTHON_VERSION {_c_string(py['version'])}\n"
             f"#define GA_PYTHON_LIBRARY {_c_string(py['library'])}\n#define GA_PYTHON_HOME {_c_string(py['home'])}\n"
             f"static const char *const GA_PYTHON_PATH[] = {{{paths + ', ' if paths else ''}0}};\n")
 
 
-def compile_bridge(ident: str, guid: str, module: str, work: Path) -> dict[str, bytes] | None:
+def compile_bridge(ident: str, guid: str, package: str, module: str, work: Path) -> dict[str, bytes] | None:
     """Compile the loader (``<ident>.so``) and the bridge (``<ident>_bridge.so``) for this FMU;
     {file name: bytes}, None without a compiler; RuntimeError with the compiler's message."""
     cc = c_compiler()
@@ -100,7 +102,7 @@ def compile_bridge(ident: str, guid: str, module: str, work: Path) -> dict[str, 
         return None
     work.mkdir(parents=True, exist_ok=True)
     config = work / "bridge_config.h"
-    config.write_text(bridge_config(ident, guid, module, python_record()))
+    config.write_text(bridge_config(ident, guid, package, module, python_record()))
     common = [*cc, "-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall", "-Wextra", "-Wno-unused-parameter", "-Werror",
               "-fvisibility=hidden",
               "-pthread", "-include", str(config), f"-I{SHIM_DIR}"]

@@ -19,9 +19,23 @@
  *   Interpreter: a running one (Python hosts) is used as it is. Otherwise one
  *   is started, isolated from the host's environment (PyConfig isolated: no
  *   PYTHONHOME/PYTHONPATH, no user site), with the home and sys.path recorded
- *   at build time, no signal handlers; and it is never finalised: numpy cannot
- *   be re-initialised in one process, and finalising at exit is what crashed
- *   the stock binary. The process's exit simply ends it.
+ *   at build time (only the Python installation's own folders), no signal
+ *   handlers; and it is never finalised: numpy cannot be re-initialised in one
+ *   process, and finalising at exit is what crashed the stock binary. Once the
+ *   interpreter is gone (a host's Py_FinalizeEx, the exit of a Python host) or
+ *   unusable (a fork by a thread that did not hold the GIL), nothing touches
+ *   Python: fmi2FreeInstance and fmi2FreeFMUstate free the C side, every other
+ *   call is fmi2Error with a message.
+ *   Code: the slave and its package are imported from this FMU copy's
+ *   resources folder by file location, under module names unique to the copy
+ *   (<package>_<GUID hex>_<hash of the folder>), with nothing added to
+ *   sys.path: two builds of one FMU, or two extracted copies of one build, each
+ *   run their own files, and the host's sys.path is left as it was.
+ *   Instances: the host gets a handle (slot and generation in a registry of
+ *   live instances and FMU states), never a pointer: a freed, unknown or
+ *   foreign handle is fmi2Error with a message on stderr (there is no logger
+ *   to use), never a use after free. An instance freed by another thread
+ *   during a call is destroyed when that call ends.
  *   Values: every Real/Integer/Boolean of the slave lives in its float64 array
  *   `_v` (by value reference); the bridge holds that buffer and does
  *   fmi2Get/Set of numbers in C, checking type and causality from the slave's
@@ -35,14 +49,18 @@
  *   leaving initialisation mode, an input until terminate, an output or local
  *   never. doStep's discard (an input out of range) leaves the state
  *   unchanged, so the next good input continues the run.
- *   Logging: the slave's messages (its log_queue) and the bridge's own reach
- *   the host's logger after every call as text, never as a format string
- *   (fmi2_log_text: '%' doubled, no arguments). Warnings and worse always;
- *   lower ones only with logging on.
+ *   Logging: the slave's messages (its log_queue) and the bridge's own are
+ *   copied out (under the GIL, the queue emptied), and reach the host's logger
+ *   at the end of the call, after the GIL is released and with no lock of ours
+ *   held, as text, never as a format string (fmi2_log_text: '%' doubled, no
+ *   arguments). A logger may call the FMU again (nesting is limited to
+ *   MAX_DEPTH calls). Warnings and worse always; lower ones only with logging
+ *   on. No Python exception is left set after a call.
  *   FMU state: the slave's pickled state plus the bridge's state machine state.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -50,10 +68,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "fmi2_api.h"
 
 #define EXPORT __attribute__((visibility("default")))
+#define MAX_DEPTH 8 /* FMI calls nested through the host's logger */
 
 enum { T_REAL, T_INTEGER, T_BOOLEAN, T_STRING };
 enum { C_PARAMETER, C_INPUT, C_OUTPUT, C_LOCAL };
@@ -64,12 +84,16 @@ static const char *const TYPE_NAME[] = {"Real", "Integer", "Boolean", "String"};
 static const char *const CAUSALITY_NAME[] = {"parameter", "input", "output", "local"};
 
 typedef struct {
+    void *handle; /* what the host holds */
+    unsigned users; /* calls running on it (registry lock) */
+    int freed;      /* freed by the host while a call ran: the last call destroys it */
     char *name;
     fmi2CallbackFunctions host;
     int logging_on, visible;
     State state;
     double start, time; /* start time; end of the last successful step */
-    char *resources;    /* the resources folder (a path) */
+    char *resources;    /* the resources folder (an absolute, resolved path) */
+    char *unique;       /* the module name of this copy's package */
     PyObject *slave, *queue;
     Py_buffer values; /* the slave's _v */
     double *v;
@@ -80,17 +104,29 @@ typedef struct {
 } Instance;
 
 typedef struct { /* an FMU state: the slave's pickled state and ours */
+    void *handle;
+    Instance *owner; /* freed with it */
     PyObject *slave;
     State state;
     double start, time;
 } Snapshot;
 
-/* -- logging ---------------------------------------------------------------------- */
-static void emit(Instance *x, fmi2Status status, const char *category, const char *text)
-{
-    if (status >= fmi2Warning || x->logging_on)
-        fmi2_log_text(&x->host, x->name, status, category, text);
-}
+/* -- messages: collected during a call, handed to the host's logger when it ends ----------- */
+typedef struct Note {
+    struct Note *next;
+    fmi2Status status;
+    char *category;
+    char text[];
+} Note;
+
+typedef struct Call { /* one FMI call in progress on this thread */
+    struct Call *outer;
+    Instance *x;
+    Note *head, **tail;
+} Call;
+
+static __thread Call *current; /* the innermost call of this thread */
+static __thread int depth;     /* FMI calls in progress on this thread */
 
 static const char *category_of(fmi2Status s)
 {
@@ -99,64 +135,105 @@ static const char *category_of(fmi2Status s)
     return c[s <= fmi2Pending ? s : fmi2Pending];
 }
 
-/* the bridge's own message; returns ``status`` */
+/* queue a copy of ``text`` for the host's logger at the end of the current call */
+static void note(Instance *x, fmi2Status status, const char *category, const char *text)
+{
+    Call *k = current;
+    if (!k || !(status >= fmi2Warning || x->logging_on))
+        return;
+    size_t n = strlen(text);
+    Note *m = malloc(sizeof *m + n + 1);
+    if (!m)
+        return;
+    memcpy(m->text, text, n + 1);
+    m->status = status;
+    m->category = strdup(category ? category : category_of(status));
+    m->next = NULL;
+    *k->tail = m;
+    k->tail = &m->next;
+}
+
+/* the bridge's own message, never cut; returns ``status`` */
 static fmi2Status say(Instance *x, fmi2Status status, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 static fmi2Status say(Instance *x, fmi2Status status, const char *fmt, ...)
 {
-    char text[2048];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(text, sizeof text, fmt, ap);
+    char *text = NULL;
+    if (vasprintf(&text, fmt, ap) < 0)
+        text = NULL;
     va_end(ap);
-    emit(x, status, category_of(status), text);
+    note(x, status, NULL, text ? text : "(out of memory formatting a message)");
+    free(text);
     return status;
 }
 
-/* the slave's queued messages (pythonfmu LogMsg: status, category, msg), then clear the queue; GIL held */
-static void drain(Instance *x)
+/* the notes of ``k`` to ``host``'s logger, as instance ``name``, then freed (no lock, no GIL held) */
+static void deliver(Note *m, const fmi2CallbackFunctions *host, const char *name)
 {
-    if (!x->queue || PyList_GET_SIZE(x->queue) == 0)
-        return;
-    Py_ssize_t n = PyList_GET_SIZE(x->queue);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *m = PyList_GET_ITEM(x->queue, i);
-        PyObject *st = PyObject_GetAttrString(m, "status"), *cat = PyObject_GetAttrString(m, "category"),
-                 *msg = PyObject_GetAttrString(m, "msg");
-        long s = st ? PyLong_AsLong(st) : fmi2Error;
-        const char *c = cat && PyUnicode_Check(cat) ? PyUnicode_AsUTF8(cat) : NULL;
-        const char *t = msg && PyUnicode_Check(msg) ? PyUnicode_AsUTF8(msg) : NULL;
-        if (s < fmi2OK || s > fmi2Pending)
-            s = fmi2Error;
-        PyErr_Clear();
-        emit(x, (fmi2Status)s, c ? c : category_of((fmi2Status)s), t ? t : "(unreadable message)");
-        Py_XDECREF(st);
-        Py_XDECREF(cat);
-        Py_XDECREF(msg);
+    while (m) {
+        Note *next = m->next;
+        fmi2_log_text(host, name, m->status, m->category ? m->category : category_of(m->status), m->text);
+        free(m->category);
+        free(m);
+        m = next;
     }
-    PyList_SetSlice(x->queue, 0, n, NULL);
-    PyErr_Clear();
 }
 
-/* a Python exception as an fmi2Error message naming ``what``; GIL held */
-static fmi2Status python_error(Instance *x, const char *what)
+/* -- the registry of live instances and FMU states: the host holds handles, never pointers ---------- */
+typedef struct {
+    void *p;
+    uint32_t gen;
+    unsigned char kind; /* 0 free, 1 instance, 2 FMU state */
+} Slot;
+enum { K_FREE, K_INSTANCE, K_STATE };
+
+static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
+static Slot *slots;
+static size_t n_slots;
+
+/* a new handle for ``p`` (registry lock held); NULL when out of memory */
+static void *enrol(void *p, unsigned char kind)
 {
-    PyObject *type, *value, *tb;
-    PyErr_Fetch(&type, &value, &tb);
-    PyObject *s = value ? PyObject_Str(value) : NULL;
-    const char *tn = type ? ((PyTypeObject *)type)->tp_name : "error";
-    const char *text = s ? PyUnicode_AsUTF8(s) : NULL;
-    PyErr_Clear();
-    say(x, fmi2Error, "%s: %s: %s: %s", x->name, what, tn, text ? text : "(no message)");
-    Py_XDECREF(s);
-    Py_XDECREF(type);
-    Py_XDECREF(value);
-    Py_XDECREF(tb);
-    return fmi2Error;
+    size_t i = 0;
+    while (i < n_slots && slots[i].kind != K_FREE)
+        i++;
+    if (i == n_slots) {
+        size_t n = n_slots ? 2 * n_slots : 16;
+        Slot *grown = n < UINT32_MAX ? realloc(slots, n * sizeof *slots) : NULL;
+        if (!grown)
+            return NULL;
+        memset(grown + n_slots, 0, (n - n_slots) * sizeof *slots);
+        slots = grown;
+        n_slots = n;
+    }
+    slots[i].p = p;
+    slots[i].kind = kind;
+    slots[i].gen = slots[i].gen + 1 ? slots[i].gen + 1 : 1;
+    return (void *)(uintptr_t)(((uint64_t)slots[i].gen << 32) | (uint64_t)(i + 1));
+}
+
+/* the slot of a live ``handle`` of ``kind`` (registry lock held), or NULL */
+static Slot *slot_of(const void *handle, unsigned char kind)
+{
+    uint64_t h = (uint64_t)(uintptr_t)handle;
+    uint64_t i = (h & 0xffffffffu) - 1;
+    if (!handle || i >= n_slots || slots[i].kind != kind || slots[i].gen != (uint32_t)(h >> 32))
+        return NULL;
+    return &slots[i];
+}
+
+static void stray(const char *fn, const void *handle, const char *what)
+{
+    fprintf(stderr, "FMU %s: %s: %p is not a live %s of this FMU (freed, never created, or another FMU's): "
+            "fmi2Error\n", GA_MODEL_IDENTIFIER, fn, handle, what);
 }
 
 /* -- the interpreter -------------------------------------------------------------- */
 static pthread_once_t python_once = PTHREAD_ONCE_INIT;
 static char python_failure[1024]; /* empty once an interpreter runs */
+static int forked_without_gil;    /* this process is a fork made while another thread could hold the GIL */
+static int fork_held_gil;
 
 static void start_python(void)
 {
@@ -184,7 +261,161 @@ static void start_python(void)
     PyEval_SaveThread(); /* release the GIL; every call takes it with PyGILState_Ensure */
 }
 
+/* fork: the registry lock is taken across it; a child forked by a thread that did not hold the GIL
+ * (another thread may have held it: it is then held forever in the child) never enters Python */
+static void before_fork(void)
+{
+    pthread_mutex_lock(&registry_lock);
+    fork_held_gil = !Py_IsInitialized() || PyGILState_Check();
+}
+
+static void after_fork_parent(void) { pthread_mutex_unlock(&registry_lock); }
+
+static void after_fork_child(void)
+{
+    pthread_mutex_unlock(&registry_lock);
+    if (!fork_held_gil)
+        forked_without_gil = 1;
+}
+
+static pthread_once_t fork_once = PTHREAD_ONCE_INIT;
+static void watch_fork(void) { pthread_atfork(before_fork, after_fork_parent, after_fork_child); }
+
+/* why Python cannot be entered now, or NULL */
+static const char *python_unusable(void)
+{
+    if (forked_without_gil)
+        return "this process was forked by a thread that did not hold Python's GIL, so the FMU's Python cannot be "
+               "used in it (fork before loading the FMU, or from a thread that holds the GIL, as os.fork does)";
+    if (!Py_IsInitialized())
+        return "the host has finalised Python (Py_FinalizeEx): the instance can only be freed";
+#if PY_VERSION_HEX >= 0x030D0000
+    if (Py_IsFinalizing())
+#else
+    if (_Py_IsFinalizing())
+#endif
+        return "Python is finalising (the host is exiting): the instance can only be freed";
+    return NULL;
+}
+
+/* take the GIL; release it with python_leave */
+static PyGILState_STATE python_enter(void) { return PyGILState_Ensure(); }
+
+/* a Python exception as an fmi2Error message naming ``what``, the exception cleared; GIL held */
+static fmi2Status python_error(Instance *x, const char *what)
+{
+    PyObject *type, *value, *tb;
+    PyErr_Fetch(&type, &value, &tb);
+    PyObject *s = value ? PyObject_Str(value) : NULL;
+    PyObject *b = s ? PyUnicode_AsEncodedString(s, "utf-8", "backslashreplace") : NULL;
+    const char *tn = type ? ((PyTypeObject *)type)->tp_name : "error";
+    PyErr_Clear();
+    say(x, fmi2Error, "%s: %s: %s: %s", x->name, what, tn, b ? PyBytes_AS_STRING(b) : "(no message)");
+    Py_XDECREF(b);
+    Py_XDECREF(s);
+    Py_XDECREF(type);
+    Py_XDECREF(value);
+    Py_XDECREF(tb);
+    return fmi2Error;
+}
+
+/* release the GIL, leaving no exception set (one left over becomes a message) */
+static void python_leave(Instance *x, PyGILState_STATE g)
+{
+    if (PyErr_Occurred())
+        python_error(x, "(an exception left set)");
+    PyGILState_Release(g);
+}
+
+/* -- calls: entered with a handle, left with the messages delivered -------------------------------- */
+/* the instance behind ``c`` for function ``fn``, counted as in use, with the call ``k`` begun; NULL
+ * (message on stderr) for a handle that is not a live instance */
+static Instance *enter(Call *k, fmi2Component c, const char *fn)
+{
+    pthread_mutex_lock(&registry_lock);
+    Slot *slot = slot_of(c, K_INSTANCE);
+    Instance *x = slot ? slot->p : NULL;
+    if (x)
+        x->users++;
+    pthread_mutex_unlock(&registry_lock);
+    if (!x) {
+        stray(fn, c, "instance");
+        return NULL;
+    }
+    *k = (Call){.outer = current, .x = x, .tail = &k->head};
+    current = k;
+    depth++;
+    return x;
+}
+
+static void destroy(Instance *x);
+
+/* end call ``k``: the instance no longer in use (destroyed if the host freed it meanwhile), then its
+ * messages to the host's logger, with no lock and no GIL of ours held */
+static void leave(Call *k)
+{
+    Instance *x = k->x;
+    current = k->outer;
+    depth--;
+    fmi2CallbackFunctions host = x->host;
+    char *name = k->head ? strdup(x->name) : NULL;
+    pthread_mutex_lock(&registry_lock);
+    int last = --x->users == 0 && x->freed;
+    pthread_mutex_unlock(&registry_lock);
+    if (last)
+        destroy(x);
+    deliver(k->head, &host, name ? name : "?");
+    free(name);
+}
+
+/* the status of a call that may not run now (nested too deep, Python gone), with its message */
+static fmi2Status refused_entry(Instance *x, const char *fn)
+{
+    if (depth > MAX_DEPTH)
+        return say(x, fmi2Error, "%s: %s: more than %d FMI calls nested through the logger", x->name, fn, MAX_DEPTH);
+    const char *why = python_unusable();
+    return why ? say(x, fmi2Error, "%s: %s: %s", x->name, fn, why) : fmi2OK;
+}
+
 /* -- the slave -------------------------------------------------------------------- */
+/* the slave class of the FMU copy in ``resources``: its package and the slave script executed from
+ * their files under the unique name (registered in sys.modules, which relative imports need; a
+ * failed import leaves none of them there); nothing is added to sys.path */
+static const char LOADER[] =
+    "import importlib.util, os, sys\n"
+    "def _exec(name, path, search):\n"
+    "    spec = importlib.util.spec_from_file_location(name, path, submodule_search_locations=search)\n"
+    "    mod = importlib.util.module_from_spec(spec)\n"
+    "    sys.modules[name] = mod\n"
+    "    spec.loader.exec_module(mod)\n"
+    "    return mod\n"
+    "def load(resources, package, unique, slave, cls):\n"
+    "    mod = sys.modules.get(unique + '._slave')\n"
+    "    if mod is None:\n"
+    "        try:\n"
+    "            root = os.path.join(resources, package)\n"
+    "            _exec(unique, os.path.join(root, '__init__.py'), [root])\n"
+    "            mod = _exec(unique + '._slave', os.path.join(resources, slave + '.py'), None)\n"
+    "        except BaseException:\n"
+    "            for m in [m for m in sys.modules if m == unique or m.startswith(unique + '.')]:\n"
+    "                del sys.modules[m]\n"
+    "            raise\n"
+    "    return getattr(mod, cls)\n";
+
+static PyObject *loader; /* LOADER's load; GIL held */
+
+static PyObject *load_function(void)
+{
+    if (loader)
+        return loader;
+    PyObject *g = PyDict_New();
+    PyObject *r = g ? PyRun_String(LOADER, Py_file_input, g, g) : NULL;
+    loader = r ? Py_XNewRef(PyDict_GetItemString(g, "load")) : NULL;
+    Py_XDECREF(r);
+    Py_XDECREF(g);
+    return loader;
+}
+
 static void unbind(Instance *x)
 {
     if (x->v)
@@ -203,27 +434,53 @@ static void unbind(Instance *x)
     x->n = 0;
 }
 
+/* the slave's queued messages (pythonfmu LogMsg: status, category, msg) copied out as notes, the
+ * queue emptied first; GIL held */
+static void drain(Instance *x)
+{
+    if (!x->queue || PyList_GET_SIZE(x->queue) == 0)
+        return;
+    PyObject *items = PyList_GetSlice(x->queue, 0, PyList_GET_SIZE(x->queue));
+    if (!items || PyList_SetSlice(x->queue, 0, PyList_GET_SIZE(x->queue), NULL) < 0) {
+        Py_XDECREF(items);
+        python_error(x, "the slave's log queue");
+        return;
+    }
+    for (Py_ssize_t i = 0; i < PyList_GET_SIZE(items); i++) {
+        PyObject *m = PyList_GET_ITEM(items, i);
+        PyObject *st = PyObject_GetAttrString(m, "status"), *cat = PyObject_GetAttrString(m, "category"),
+                 *msg = PyObject_GetAttrString(m, "msg");
+        long s = st ? PyLong_AsLong(st) : fmi2Error;
+        PyObject *c = cat && PyUnicode_Check(cat) ? PyUnicode_AsEncodedString(cat, "utf-8", "backslashreplace") : NULL;
+        PyObject *t = msg && PyUnicode_Check(msg) ? PyUnicode_AsEncodedString(msg, "utf-8", "backslashreplace") : NULL;
+        PyErr_Clear();
+        if (s < fmi2OK || s > fmi2Pending)
+            s = fmi2Error;
+        note(x, (fmi2Status)s, c ? PyBytes_AS_STRING(c) : NULL, t ? PyBytes_AS_STRING(t) : "(unreadable message)");
+        Py_XDECREF(c);
+        Py_XDECREF(t);
+        Py_XDECREF(st);
+        Py_XDECREF(cat);
+        Py_XDECREF(msg);
+    }
+    Py_DECREF(items);
+}
+
 /* construct the slave and take its values buffer, table, names and log queue; GIL held */
 static fmi2Status bind(Instance *x)
 {
-    PyObject *sys_path = PySys_GetObject("path"); /* borrowed */
-    PyObject *dir = PyUnicode_DecodeFSDefault(x->resources);
-    if (!sys_path || !dir)
-        return python_error(x, "sys.path");
-    int has = PySequence_Contains(sys_path, dir);
-    if (has == 0)
-        PyList_Insert(sys_path, 0, dir);
-    Py_DECREF(dir);
-    PyObject *mod = PyImport_ImportModule(GA_SLAVE_MODULE);
-    if (!mod)
-        return python_error(x, "import " GA_SLAVE_MODULE);
-    PyObject *cls = PyObject_GetAttrString(mod, GA_MODEL_IDENTIFIER);
-    Py_DECREF(mod);
+    PyObject *load = load_function();
+    if (!load)
+        return python_error(x, "the FMU's module loader");
+    PyObject *cls = PyObject_CallFunction(load, "(NsssS)", PyUnicode_DecodeFSDefault(x->resources), GA_PACKAGE,
+                                          x->unique, GA_SLAVE_MODULE, PyUnicode_FromString(GA_MODEL_IDENTIFIER));
     if (!cls)
-        return python_error(x, "the slave class " GA_MODEL_IDENTIFIER);
+        return python_error(x, "importing " GA_SLAVE_MODULE " from the resources folder");
     PyObject *args = PyTuple_New(0);
-    PyObject *kw = Py_BuildValue("{s:s,s:N,s:O}", "instance_name", x->name, "resources",
-                                 PyUnicode_DecodeFSDefault(x->resources), "visible", x->visible ? Py_True : Py_False);
+    PyObject *kw = Py_BuildValue("{s:N,s:N,s:O}", "instance_name",
+                                 PyUnicode_DecodeUTF8(x->name, (Py_ssize_t)strlen(x->name), "backslashreplace"),
+                                 "resources", PyUnicode_DecodeFSDefault(x->resources), "visible",
+                                 x->visible ? Py_True : Py_False);
     x->slave = args && kw ? PyObject_Call(cls, args, kw) : NULL;
     Py_XDECREF(args);
     Py_XDECREF(kw);
@@ -239,6 +496,8 @@ static fmi2Status bind(Instance *x)
         !PyList_Check(names)) {
         s = PyErr_Occurred() ? python_error(x, "the slave's _v, _table, _names, log_queue")
                              : say(x, fmi2Error, "%s: the slave is not a gyroalign CoreSlave", x->name);
+        if (x->queue && !PyList_Check(x->queue))
+            Py_CLEAR(x->queue);
     } else if (PyObject_GetBuffer(v, &x->values, PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) < 0) {
         s = python_error(x, "the slave's _v buffer");
     } else {
@@ -267,6 +526,8 @@ static fmi2Status bind(Instance *x)
     Py_XDECREF(table);
     Py_XDECREF(names);
     drain(x);
+    if (s > fmi2Warning)
+        unbind(x);
     return s;
 }
 
@@ -285,10 +546,20 @@ static fmi2Status call(Instance *x, const char *method, PyObject *args)
     else if (PyLong_Check(r)) {
         long v = PyLong_AsLong(r);
         s = v >= fmi2OK && v <= fmi2Fatal ? (fmi2Status)v : fmi2Error;
+        if (PyErr_Occurred())
+            s = python_error(x, method);
     }
     Py_XDECREF(r);
     drain(x);
     return s;
+}
+
+/* fmi2OK if the instance has its slave (it does unless its fmi2Reset failed) */
+static fmi2Status has_slave(Instance *x, const char *fn)
+{
+    return x->slave ? fmi2OK
+                    : say(x, fmi2Error, "%s: %s: the instance has no model (its fmi2Reset failed): only fmi2Reset "
+                          "and fmi2FreeInstance can be called", x->name, fn);
 }
 
 /* -- state machine ---------------------------------------------------------------------- */
@@ -317,21 +588,30 @@ static fmi2Status settle(Instance *x, fmi2Status s, State on_success)
     return s;
 }
 
-#define INSTANCE Instance *x = (Instance *)c
+/* the implementations run inside a call begun by their wrapper (CALLS below): the instance is its */
+#define INSTANCE                                                                                                   \
+    Instance *x = current->x;                                                                                     \
+    (void)c
 
 /* -- life cycle ------------------------------------------------------------------------- */
-static char *resource_path(const char *uri)
+/* the folder a resource location names (file:///a/b, file:/a/b, file://localhost/a/b or an absolute
+ * path; %XX decoded) as an absolute, resolved path of an existing folder; NULL with a message */
+static char *resource_path(Instance *x, const char *uri)
 {
-    /* file:///a/b, file:/a/b, file://localhost/a/b, or a plain path; %XX decoded */
     const char *p = uri;
     if (!strncmp(p, "file://localhost/", 17))
         p += 16;
     else if (!strncmp(p, "file:///", 8))
         p += 7;
-    else if (!strncmp(p, "file:/", 6))
+    else if (!strncmp(p, "file:/", 6) && p[6] != '/')
         p += 5;
-    char *out = malloc(strlen(p) + 1), *o = out;
-    if (!out)
+    if (*p != '/') {
+        say(x, fmi2Error, "%s: fmuResourceLocation '%s' is not a file: URI or an absolute path (the FMU's Python "
+            "code is in its resources/ folder)", x->name, uri);
+        return NULL;
+    }
+    char *decoded = malloc(strlen(p) + 1), *o = decoded, *real = NULL;
+    if (!decoded)
         return NULL;
     for (; *p; p++) {
         unsigned hi, lo;
@@ -341,30 +621,123 @@ static char *resource_path(const char *uri)
         } else
             *o++ = *p;
     }
-    while (o > out + 1 && o[-1] == '/')
-        o--;
     *o = '\0';
-    return out;
+    struct stat st;
+    char *slave = NULL;
+    if (!(real = realpath(decoded, NULL)) || stat(real, &st) || !S_ISDIR(st.st_mode))
+        say(x, fmi2Error, "%s: fmuResourceLocation '%s': no such folder %s", x->name, uri, decoded);
+    else if (asprintf(&slave, "%s/%s.py", real, GA_SLAVE_MODULE) < 0 || stat(slave, &st))
+        say(x, fmi2Error, "%s: fmuResourceLocation '%s': the folder %s has no %s.py (not this FMU's resources)",
+            x->name, uri, real, GA_SLAVE_MODULE);
+    else {
+        free(slave);
+        free(decoded);
+        return real;
+    }
+    free(slave);
+    free(real);
+    free(decoded);
+    return NULL;
 }
 
+/* the module name of the FMU copy in ``resources``: <package>_<GUID's hex digits>_<FNV-1a of the folder> */
+static char *unique_name(const char *resources)
+{
+    char hex[64] = "";
+    size_t k = 0;
+    for (const char *g = GA_GUID; *g && k + 1 < sizeof hex; g++)
+        if ((*g >= '0' && *g <= '9') || (*g >= 'a' && *g <= 'f') || (*g >= 'A' && *g <= 'F'))
+            hex[k++] = *g;
+    hex[k] = '\0';
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char *p = (const unsigned char *)resources; *p; p++)
+        h = (h ^ *p) * 1099511628211ull;
+    char *out = NULL;
+    return asprintf(&out, "%s_%s_%016llx", GA_PACKAGE, hex, (unsigned long long)h) < 0 ? NULL : out;
+}
+
+/* free ``x`` and the FMU states it owns (their Python objects only while Python can be entered) */
 static void destroy(Instance *x)
 {
-    if (!x)
-        return;
-    if (x->slave || x->v) {
+    Snapshot **mine = NULL;
+    size_t n = 0;
+    pthread_mutex_lock(&registry_lock);
+    for (size_t i = 0; i < n_slots; i++)
+        if (slots[i].kind == K_STATE && ((Snapshot *)slots[i].p)->owner == x) {
+            Snapshot **more = realloc(mine, (n + 1) * sizeof *mine);
+            if (!more)
+                break; /* kept registered: leaked, never dangling */
+            mine = more;
+            mine[n++] = slots[i].p;
+            slots[i] = (Slot){.gen = slots[i].gen};
+        }
+    pthread_mutex_unlock(&registry_lock);
+    if ((x->slave || x->v || n) && !python_unusable()) {
         PyGILState_STATE g = PyGILState_Ensure();
         unbind(x);
+        for (size_t i = 0; i < n; i++)
+            Py_CLEAR(mine[i]->slave);
         PyGILState_Release(g);
     }
+    for (size_t i = 0; i < n; i++)
+        free(mine[i]);
+    free(mine);
     free(x->name);
     free(x->resources);
+    free(x->unique);
     free(x);
+}
+
+/* check instantiate's arguments, import the slave and construct it; the instance's handle, or NULL */
+static void *create(Instance *x, fmi2Type fmuType, fmi2String guid, fmi2String resources)
+{
+    if (fmuType != fmi2CoSimulation) {
+        say(x, fmi2Error, "%s: this FMU supports co-simulation only (fmuType %d)", x->name, (int)fmuType);
+        return NULL;
+    }
+    if (!guid || strcmp(guid, GA_GUID)) {
+        say(x, fmi2Error, "%s: GUID %s does not match the FMU's %s (modelDescription.xml from another build?)",
+            x->name, guid ? guid : "(null)", GA_GUID);
+        return NULL;
+    }
+    if (!resources) {
+        say(x, fmi2Error, "%s: no fmuResourceLocation given (the FMU's Python code is in resources/)", x->name);
+        return NULL;
+    }
+    if (!(x->resources = resource_path(x, resources)))
+        return NULL;
+    if (!(x->unique = unique_name(x->resources))) {
+        say(x, fmi2Error, "%s: out of memory", x->name);
+        return NULL;
+    }
+    pthread_once(&python_once, start_python);
+    if (python_failure[0]) {
+        say(x, fmi2Error, "%s: %s", x->name, python_failure);
+        return NULL;
+    }
+    if (refused_entry(x, "fmi2Instantiate") != fmi2OK)
+        return NULL;
+    PyGILState_STATE g = python_enter();
+    fmi2Status s = bind(x);
+    python_leave(x, g);
+    if (s > fmi2Warning)
+        return NULL;
+    x->state = S_INSTANTIATED;
+    pthread_mutex_lock(&registry_lock);
+    x->handle = enrol(x, K_INSTANCE);
+    pthread_mutex_unlock(&registry_lock);
+    if (!x->handle)
+        say(x, fmi2Error, "%s: out of memory", x->name);
+    return x->handle;
 }
 
 static fmi2Component instantiate FMI2_INSTANTIATE_PARAMS
 {
-    if (!functions)
+    if (!functions) {
+        fprintf(stderr, "FMU %s: fmi2Instantiate: NULL callback functions: fmi2Error\n", GA_MODEL_IDENTIFIER);
         return NULL;
+    }
+    pthread_once(&fork_once, watch_fork);
     Instance *x = calloc(1, sizeof *x);
     if (!x || !(x->name = strdup(instanceName ? instanceName : "?"))) {
         fmi2_log_text(functions, instanceName, fmi2Error, "logStatusError", "out of memory");
@@ -374,39 +747,38 @@ static fmi2Component instantiate FMI2_INSTANTIATE_PARAMS
     x->host = *functions;
     x->logging_on = loggingOn;
     x->visible = visible;
-    if (fmuType != fmi2CoSimulation) {
-        say(x, fmi2Error, "%s: this FMU supports co-simulation only (fmuType %d)", x->name, (int)fmuType);
-        goto fail;
-    }
-    if (!guid || strcmp(guid, GA_GUID)) {
-        say(x, fmi2Error, "%s: GUID %s does not match the FMU's %s (modelDescription.xml from another build?)",
-            x->name, guid ? guid : "(null)", GA_GUID);
-        goto fail;
-    }
-    if (!resources || !(x->resources = resource_path(resources))) {
-        say(x, fmi2Error, "%s: no fmuResourceLocation given (the FMU's Python code is in resources/)", x->name);
-        goto fail;
-    }
-    pthread_once(&python_once, start_python);
-    if (python_failure[0]) {
-        say(x, fmi2Error, "%s: %s", x->name, python_failure);
-        goto fail;
-    }
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = bind(x);
-    PyGILState_Release(g);
-    if (s > fmi2Warning)
-        goto fail;
-    x->state = S_INSTANTIATED;
-    return x;
-fail:
-    destroy(x);
-    return NULL;
+    Call k = {.outer = current, .x = x, .tail = &k.head};
+    current = &k;
+    depth++;
+    void *handle = create(x, fmuType, guid, resources);
+    current = k.outer;
+    depth--;
+    char *name = strdup(x->name);
+    if (!handle)
+        destroy(x);
+    deliver(k.head, functions, name ? name : "?"); /* the logger may free the instance: x is not used after */
+    free(name);
+    return handle;
 }
 
-static void free_instance(fmi2Component c) { destroy((Instance *)c); }
+static void free_instance(fmi2Component c)
+{
+    pthread_mutex_lock(&registry_lock);
+    Slot *slot = slot_of(c, K_INSTANCE);
+    Instance *x = slot ? slot->p : NULL;
+    if (x) {
+        *slot = (Slot){.gen = slot->gen};
+        x->freed = 1;
+    }
+    int now = x && x->users == 0;
+    pthread_mutex_unlock(&registry_lock);
+    if (!x)
+        stray("fmi2FreeInstance", c, "instance");
+    else if (now)
+        destroy(x);
+}
 
-static fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t nc, const fmi2String cat[])
+static fmi2Status impl_fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t nc, const fmi2String cat[])
 {
     INSTANCE;
     (void)nc;
@@ -415,8 +787,8 @@ static fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t nc
     return fmi2OK;
 }
 
-static fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
-                                      fmi2Boolean stopDefined, fmi2Real stop)
+static fmi2Status impl_fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
+                                           fmi2Boolean stopDefined, fmi2Real stop)
 {
     INSTANCE;
     if (!ALLOWED(S_INSTANTIATED))
@@ -424,11 +796,11 @@ static fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, f
     if (!isfinite(start) || (stopDefined && !(stop >= start)))
         return say(x, fmi2Error, "%s: fmi2SetupExperiment: start time %.17g, stop time %.17g: need a finite start "
                    "and stop >= start", x->name, start, stopDefined ? stop : NAN);
-    PyGILState_STATE g = PyGILState_Ensure();
+    PyGILState_STATE g = python_enter();
     fmi2Status s = call(x, "setup_experiment", Py_BuildValue("(dNN)", start,
                                                               stopDefined ? PyFloat_FromDouble(stop) : Py_NewRef(Py_None),
                                                               tolDefined ? PyFloat_FromDouble(tol) : Py_NewRef(Py_None)));
-    PyGILState_Release(g);
+    python_leave(x, g);
     if (s <= fmi2Warning)
         x->start = x->time = start;
     return s;
@@ -443,24 +815,26 @@ static fmi2Status transition(Instance *x, State from, State to, const char *fn, 
         return refuse(x, fn);
     va_list ap;
     va_start(ap, fmt);
-    PyGILState_STATE g = PyGILState_Ensure();
+    PyGILState_STATE g = python_enter();
     fmi2Status s = call(x, method, Py_VaBuildValue(fmt, ap));
-    PyGILState_Release(g);
+    python_leave(x, g);
     va_end(ap);
     return settle(x, s, to);
 }
 
-static fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+static fmi2Status impl_fmi2EnterInitializationMode(fmi2Component c)
 {
-    return transition(c, S_INSTANTIATED, S_INIT, "fmi2EnterInitializationMode", "enter_initialization_mode", "()");
+    INSTANCE;
+    return transition(x, S_INSTANTIATED, S_INIT, "fmi2EnterInitializationMode", "enter_initialization_mode", "()");
 }
 
-static fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+static fmi2Status impl_fmi2ExitInitializationMode(fmi2Component c)
 {
-    return transition(c, S_INIT, S_STEP, "fmi2ExitInitializationMode", "_exit_init", "()");
+    INSTANCE;
+    return transition(x, S_INIT, S_STEP, "fmi2ExitInitializationMode", "_exit_init", "()");
 }
 
-static fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
+static fmi2Status impl_fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
     INSTANCE;
     (void)noSetPrior;
@@ -470,34 +844,37 @@ static fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     return s;
 }
 
-static fmi2Status fmi2Terminate(fmi2Component c)
-{
-    return transition(c, S_STEP, S_TERMINATED, "fmi2Terminate", "terminate", "()");
-}
-
-static fmi2Status fmi2Reset(fmi2Component c)
+static fmi2Status impl_fmi2Terminate(fmi2Component c)
 {
     INSTANCE;
-    PyGILState_STATE g = PyGILState_Ensure();
+    return transition(x, S_STEP, S_TERMINATED, "fmi2Terminate", "terminate", "()");
+}
+
+static fmi2Status impl_fmi2Reset(fmi2Component c)
+{
+    INSTANCE;
+    PyGILState_STATE g = python_enter();
     unbind(x);
     fmi2Status s = bind(x);
-    PyGILState_Release(g);
+    python_leave(x, g);
     x->start = x->time = 0.0;
     return settle(x, s, S_INSTANTIATED);
 }
 
 /* -- variables ------------------------------------------------------------------------------ */
 /* every value reference is a variable of ``type`` (and, to set, settable now); else fmi2Error naming it */
-static fmi2Status check(Instance *x, const fmi2ValueReference vr[], size_t n, int type, int set, const char *fn)
+static fmi2Status check(Instance *x, const fmi2ValueReference vr[], size_t n, const void *v, int type, int set,
+                        const char *fn)
 {
-    if (n && !vr)
-        return say(x, fmi2Error, "%s: %s: NULL value reference array", x->name, fn);
+    if (n && (!vr || !v))
+        return say(x, fmi2Error, "%s: %s: NULL %s array with %zu values", x->name, fn, vr ? "value" : "value reference",
+                   n);
     if (set && !ALLOWED(S_INSTANTIATED, S_INIT, S_STEP))
         return refuse(x, fn);
     for (size_t i = 0; i < n; i++) {
         if (vr[i] >= x->n || (x->table[vr[i]] & 3) != type)
-            return say(x, fmi2Error, "%s: %s: value reference %u is not a %s variable", x->name, fn, vr[i],
-                       TYPE_NAME[type]);
+            return say(x, fmi2Error, "%s: %s: value reference %u is not a %s variable%s", x->name, fn, vr[i],
+                       TYPE_NAME[type], x->slave ? "" : " (the instance has no model: its fmi2Reset failed)");
         if (!set)
             continue;
         int causality = x->table[vr[i]] >> 2;
@@ -511,29 +888,51 @@ static fmi2Status check(Instance *x, const fmi2ValueReference vr[], size_t n, in
     return fmi2OK;
 }
 
-#define GETTER(name, ctype, type, expr)                                                                   \
-    static fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, ctype v[])           \
+/* the stored value of a variable as the getter's type; fmi2Error naming it if it does not fit */
+static fmi2Status as_real(Instance *x, double d, unsigned vr, fmi2Real *out)
+{
+    (void)x;
+    (void)vr;
+    *out = d;
+    return fmi2OK;
+}
+
+static fmi2Status as_integer(Instance *x, double d, unsigned vr, fmi2Integer *out)
+{
+    if (!(d >= INT_MIN && d <= INT_MAX))
+        return say(x, fmi2Error, "%s: fmi2GetInteger: %s holds %.17g, outside the range of a 32-bit Integer",
+                   x->name, x->names[vr], d);
+    *out = (fmi2Integer)d;
+    return fmi2OK;
+}
+
+static fmi2Status as_boolean(Instance *x, double d, unsigned vr, fmi2Boolean *out)
+{
+    (void)x;
+    (void)vr;
+    *out = d != 0.0;
+    return fmi2OK;
+}
+
+#define GETTER(name, ctype, type, convert)                                                                \
+    static fmi2Status impl_##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, ctype v[])    \
     {                                                                                                     \
         INSTANCE;                                                                                         \
-        fmi2Status s = check(x, vr, n, type, 0, #name);                                                    \
-        if (s != fmi2OK)                                                                                  \
-            return s;                                                                                     \
-        for (size_t i = 0; i < n; i++) {                                                                  \
-            double d = x->v[vr[i]];                                                                       \
-            v[i] = expr;                                                                                  \
-        }                                                                                                 \
-        return fmi2OK;                                                                                    \
+        fmi2Status s = check(x, vr, n, v, type, 0, #name);                                                \
+        for (size_t i = 0; s == fmi2OK && i < n; i++)                                                     \
+            s = convert(x, x->v[vr[i]], vr[i], &v[i]);                                                    \
+        return s;                                                                                         \
     }
-GETTER(fmi2GetReal, fmi2Real, T_REAL, d)
-GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, (fmi2Integer)d)
-GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, d != 0.0)
+GETTER(fmi2GetReal, fmi2Real, T_REAL, as_real)
+GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, as_integer)
+GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, as_boolean)
 
 /* Integer and Boolean values are stored as they come (a Boolean 7 stays 7): the model checks the range */
 #define SETTER(name, ctype, type)                                                                         \
-    static fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const ctype v[])     \
+    static fmi2Status impl_##name(fmi2Component c, const fmi2ValueReference vr[], size_t n, const ctype v[]) \
     {                                                                                                     \
         INSTANCE;                                                                                         \
-        fmi2Status s = check(x, vr, n, type, 1, #name);                                                    \
+        fmi2Status s = check(x, vr, n, v, type, 1, #name);                                                \
         if (s != fmi2OK)                                                                                  \
             return s;                                                                                     \
         for (size_t i = 0; i < n; i++)                                                                    \
@@ -544,33 +943,41 @@ SETTER(fmi2SetReal, fmi2Real, T_REAL)
 SETTER(fmi2SetInteger, fmi2Integer, T_INTEGER)
 SETTER(fmi2SetBoolean, fmi2Boolean, T_BOOLEAN)
 
+/* a list of the value references (new reference), NULL with an exception set */
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 {
     PyObject *l = PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; l && i < n; i++)
-        PyList_SET_ITEM(l, (Py_ssize_t)i, PyLong_FromUnsignedLong(vr[i]));
+    for (size_t i = 0; l && i < n; i++) {
+        PyObject *k = PyLong_FromUnsignedLong(vr[i]);
+        if (!k)
+            Py_CLEAR(l);
+        else
+            PyList_SET_ITEM(l, (Py_ssize_t)i, k);
+    }
     return l;
 }
 
-static fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
+static fmi2Status impl_fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
 {
     INSTANCE;
-    fmi2Status s = check(x, vr, n, T_STRING, 0, "fmi2GetString");
-    if (s != fmi2OK)
+    fmi2Status s = check(x, vr, n, v, T_STRING, 0, "fmi2GetString");
+    if (s != fmi2OK || (s = has_slave(x, "fmi2GetString")) != fmi2OK)
         return s;
-    PyGILState_STATE g = PyGILState_Ensure();
-    PyObject *f = PyObject_GetAttrString(x->slave, "get_string"), *l = vr_list(vr, n);
+    PyGILState_STATE g = python_enter();
+    PyObject *f = PyObject_GetAttrString(x->slave, "get_string"), *l = f ? vr_list(vr, n) : NULL;
     PyObject *r = f && l ? PyObject_CallOneArg(f, l) : NULL;
     Py_XDECREF(f);
     Py_XDECREF(l);
     Py_CLEAR(x->strings);
-    x->strings = PyList_New((Py_ssize_t)n);
+    x->strings = r ? PyList_New((Py_ssize_t)n) : NULL;
     if (!r || !x->strings || !PyList_Check(r) || (size_t)PyList_GET_SIZE(r) != n)
         s = PyErr_Occurred() ? python_error(x, "get_string") : say(x, fmi2Error, "%s: get_string failed", x->name);
     for (size_t i = 0; s == fmi2OK && i < n; i++) {
-        PyObject *b = PyUnicode_AsUTF8String(PyList_GET_ITEM(r, (Py_ssize_t)i));
+        PyObject *item = PyList_GET_ITEM(r, (Py_ssize_t)i);
+        PyObject *b = PyUnicode_Check(item) ? PyUnicode_AsEncodedString(item, "utf-8", "backslashreplace") : NULL;
         if (!b)
-            s = python_error(x, "get_string");
+            s = PyErr_Occurred() ? python_error(x, "get_string")
+                                 : say(x, fmi2Error, "%s: get_string: value %zu is not a str", x->name, i);
         else {
             PyList_SET_ITEM(x->strings, (Py_ssize_t)i, b); /* kept until the next call */
             v[i] = PyBytes_AS_STRING(b);
@@ -578,71 +985,117 @@ static fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], 
     }
     Py_XDECREF(r);
     drain(x);
-    PyGILState_Release(g);
+    python_leave(x, g);
     return s;
 }
 
-static fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
+static fmi2Status impl_fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
 {
     INSTANCE;
-    fmi2Status s = check(x, vr, n, T_STRING, 1, "fmi2SetString");
-    if (s != fmi2OK)
+    fmi2Status s = check(x, vr, n, v, T_STRING, 1, "fmi2SetString");
+    if (s != fmi2OK || (s = has_slave(x, "fmi2SetString")) != fmi2OK)
         return s;
     for (size_t i = 0; i < n; i++)
         if (!v[i])
             return say(x, fmi2Error, "%s: fmi2SetString: NULL string for %s", x->name, x->names[vr[i]]);
-    PyGILState_STATE g = PyGILState_Ensure();
+    PyGILState_STATE g = python_enter();
     PyObject *values = PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++) {
         PyObject *u = PyUnicode_DecodeUTF8(v[i], (Py_ssize_t)strlen(v[i]), "replace");
-        PyList_SET_ITEM(values, (Py_ssize_t)i, u ? u : Py_NewRef(Py_None));
+        if (!u)
+            Py_CLEAR(values);
+        else
+            PyList_SET_ITEM(values, (Py_ssize_t)i, u);
     }
-    s = call(x, "set_string", values ? Py_BuildValue("(NN)", vr_list(vr, n), values) : NULL);
-    PyGILState_Release(g);
+    PyObject *l = values ? vr_list(vr, n) : NULL;
+    s = call(x, "set_string", l ? Py_BuildValue("(NN)", l, values) : NULL);
+    if (!l)
+        Py_XDECREF(values);
+    python_leave(x, g);
     return s;
 }
 
 /* -- FMU state ---------------------------------------------------------------------------------- */
-static fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
+/* the live FMU state behind ``handle``, or NULL with a message naming ``fn`` */
+static Snapshot *snapshot_of(Instance *x, fmi2FMUstate handle, const char *fn)
+{
+    pthread_mutex_lock(&registry_lock);
+    Slot *slot = slot_of(handle, K_STATE);
+    Snapshot *snap = slot ? slot->p : NULL;
+    pthread_mutex_unlock(&registry_lock);
+    if (!snap)
+        say(x, fmi2Error, "%s: %s: %p is not a live FMU state of this FMU (freed, or never made by "
+            "fmi2GetFMUstate or fmi2DeSerializeFMUstate)", x->name, fn, handle);
+    return snap;
+}
+
+/* register a new FMU state of ``x`` holding ``slave`` (a new reference, released on failure); its handle */
+static fmi2FMUstate new_snapshot(Instance *x, PyObject *slave, State state, double start, double time,
+                                 const char *fn)
+{
+    Snapshot *snap = calloc(1, sizeof *snap);
+    if (snap) {
+        *snap = (Snapshot){.owner = x, .slave = slave, .state = state, .start = start, .time = time};
+        pthread_mutex_lock(&registry_lock);
+        snap->handle = enrol(snap, K_STATE);
+        pthread_mutex_unlock(&registry_lock);
+    }
+    if (snap && snap->handle)
+        return snap->handle;
+    free(snap);
+    Py_DECREF(slave);
+    say(x, fmi2Error, "%s: %s: out of memory", x->name, fn);
+    return NULL;
+}
+
+static fmi2Status impl_fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     INSTANCE;
     if (!state)
         return say(x, fmi2Error, "%s: fmi2GetFMUstate: NULL state pointer", x->name);
-    PyGILState_STATE g = PyGILState_Ensure();
+    Snapshot *old = NULL;
+    if (*state && !(old = snapshot_of(x, *state, "fmi2GetFMUstate")))
+        return fmi2Error;
+    fmi2Status s = has_slave(x, "fmi2GetFMUstate");
+    if (s != fmi2OK)
+        return s;
+    PyGILState_STATE g = python_enter();
     PyObject *f = PyObject_GetAttrString(x->slave, "_get_fmu_state");
     PyObject *b = f ? PyObject_CallNoArgs(f) : NULL;
     Py_XDECREF(f);
-    fmi2Status s = fmi2OK;
     if (!b)
         s = python_error(x, "_get_fmu_state");
-    else if (!PyBytes_Check(b) || PyBytes_GET_SIZE(b) == 0)
+    else if (!PyBytes_Check(b) || PyBytes_GET_SIZE(b) == 0) {
         s = say(x, fmi2Error, "%s: fmi2GetFMUstate failed (see the previous message)", x->name);
-    Snapshot *snap = *state ? (Snapshot *)*state : calloc(1, sizeof *snap);
-    if (s == fmi2OK && !snap)
-        s = say(x, fmi2Error, "%s: fmi2GetFMUstate: out of memory", x->name);
-    if (s == fmi2OK) {
-        Py_XSETREF(snap->slave, Py_NewRef(b));
-        snap->state = x->state;
-        snap->start = x->start;
-        snap->time = x->time;
-        *state = snap;
-    } else if (!*state)
-        free(snap);
-    Py_XDECREF(b);
+        Py_CLEAR(b);
+    }
+    if (s == fmi2OK && old) {
+        Py_XSETREF(old->slave, b);
+        old->state = x->state;
+        old->start = x->start;
+        old->time = x->time;
+    } else if (s == fmi2OK) {
+        fmi2FMUstate h = new_snapshot(x, b, x->state, x->start, x->time, "fmi2GetFMUstate");
+        if (h)
+            *state = h;
+        else
+            s = fmi2Error;
+    }
     drain(x);
-    PyGILState_Release(g);
+    python_leave(x, g);
     return s;
 }
 
-static fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
+static fmi2Status impl_fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     INSTANCE;
-    Snapshot *snap = state;
-    if (!snap || !snap->slave)
-        return say(x, fmi2Error, "%s: fmi2SetFMUstate: not a state of this FMU", x->name);
-    PyGILState_STATE g = PyGILState_Ensure();
-    fmi2Status s = call(x, "_set_fmu_state", PyTuple_Pack(1, snap->slave));
-    PyGILState_Release(g);
+    Snapshot *snap = snapshot_of(x, state, "fmi2SetFMUstate");
+    fmi2Status s = snap ? has_slave(x, "fmi2SetFMUstate") : fmi2Error;
+    if (s != fmi2OK)
+        return s;
+    PyGILState_STATE g = python_enter();
+    s = call(x, "_set_fmu_state", PyTuple_Pack(1, snap->slave));
+    python_leave(x, g);
     if (s <= fmi2Warning) {
         x->state = snap->state;
         x->start = snap->start;
@@ -651,15 +1104,26 @@ static fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
     return s;
 }
 
-static fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
+/* freeing needs no Python: once it is gone the state's Python object is left as it is */
+static fmi2Status impl_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    (void)c;
+    INSTANCE;
     if (!state || !*state)
         return fmi2OK;
-    Snapshot *snap = *state;
-    PyGILState_STATE g = PyGILState_Ensure();
-    Py_CLEAR(snap->slave);
-    PyGILState_Release(g);
+    pthread_mutex_lock(&registry_lock);
+    Slot *slot = slot_of(*state, K_STATE);
+    Snapshot *snap = slot ? slot->p : NULL;
+    if (snap)
+        *slot = (Slot){.gen = slot->gen};
+    pthread_mutex_unlock(&registry_lock);
+    if (!snap)
+        return say(x, fmi2Error, "%s: fmi2FreeFMUstate: %p is not a live FMU state of this FMU (freed twice?)",
+                   x->name, *state);
+    if (!python_unusable()) {
+        PyGILState_STATE g = python_enter();
+        Py_CLEAR(snap->slave);
+        PyGILState_Release(g);
+    }
     free(snap);
     *state = NULL;
     return fmi2OK;
@@ -667,23 +1131,25 @@ static fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 
 /* serialised: "GAFS" | int32 state | double start | double time | the slave's bytes */
 #define HEADER (4 + 4 + 8 + 8)
-static fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+static fmi2Status impl_fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
     INSTANCE;
-    Snapshot *snap = state;
-    if (!snap || !snap->slave || !size)
-        return say(x, fmi2Error, "%s: fmi2SerializedFMUstateSize: no state", x->name);
+    Snapshot *snap = snapshot_of(x, state, "fmi2SerializedFMUstateSize");
+    if (!snap)
+        return fmi2Error;
+    if (!size)
+        return say(x, fmi2Error, "%s: fmi2SerializedFMUstateSize: NULL size pointer", x->name);
     *size = HEADER + (size_t)PyBytes_GET_SIZE(snap->slave);
     return fmi2OK;
 }
 
-static fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b[], size_t size)
+static fmi2Status impl_fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b[], size_t size)
 {
     INSTANCE;
-    Snapshot *snap = state;
     size_t need;
-    if (fmi2SerializedFMUstateSize(c, state, &need) != fmi2OK)
+    if (impl_fmi2SerializedFMUstateSize(c, state, &need) != fmi2OK)
         return fmi2Error;
+    Snapshot *snap = snapshot_of(x, state, "fmi2SerializeFMUstate");
     if (!b || size < need)
         return say(x, fmi2Error, "%s: fmi2SerializeFMUstate: buffer of %zu bytes, need %zu", x->name, size, need);
     int32_t st = (int32_t)snap->state;
@@ -695,37 +1161,43 @@ static fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi
     return fmi2OK;
 }
 
-static fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *state)
+static fmi2Status impl_fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
+                                               fmi2FMUstate *state)
 {
     INSTANCE;
     int32_t st;
     if (!b || !state || size < HEADER || memcmp(b, "GAFS", 4))
         return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: not a serialised state of this FMU", x->name);
+    if (size - HEADER > (size_t)PY_SSIZE_T_MAX)
+        return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: size %zu is larger than any state", x->name, size);
     memcpy(&st, b + 4, 4);
     if (st < S_INSTANTIATED || st > S_ERROR)
         return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: corrupt state", x->name);
-    Snapshot *snap = calloc(1, sizeof *snap);
-    if (!snap)
-        return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: out of memory", x->name);
-    snap->state = (State)st;
-    memcpy(&snap->start, b + 8, 8);
-    memcpy(&snap->time, b + 16, 8);
-    PyGILState_STATE g = PyGILState_Ensure();
-    snap->slave = PyBytes_FromStringAndSize(b + HEADER, (Py_ssize_t)(size - HEADER));
-    PyGILState_Release(g);
-    if (!snap->slave) {
-        free(snap);
-        return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: out of memory", x->name);
+    double start, time;
+    memcpy(&start, b + 8, 8);
+    memcpy(&time, b + 16, 8);
+    PyGILState_STATE g = python_enter();
+    PyObject *slave = PyBytes_FromStringAndSize(b + HEADER, (Py_ssize_t)(size - HEADER));
+    fmi2Status s = fmi2OK;
+    if (!slave)
+        s = python_error(x, "fmi2DeSerializeFMUstate");
+    else {
+        fmi2FMUstate h = new_snapshot(x, slave, (State)st, start, time, "fmi2DeSerializeFMUstate");
+        if (h)
+            *state = h;
+        else
+            s = fmi2Error;
     }
-    *state = snap;
-    return fmi2OK;
+    python_leave(x, g);
+    return s;
 }
 
 /* -- what this FMU does not provide (its modelDescription says so) -------------------------------- */
 #define UNSUPPORTED(fn, what, params)                                                                     \
-    static fmi2Status fn params                                                                           \
+    static fmi2Status impl_##fn params                                                                    \
     {                                                                                                     \
-        return say((Instance *)c, fmi2Error, "%s: " #fn ": not supported (%s)", ((Instance *)c)->name, what); \
+        INSTANCE;                                                                                         \
+        return say(x, fmi2Error, "%s: " #fn ": not supported (%s)", x->name, what);                       \
     }
 UNSUPPORTED(fmi2GetDirectionalDerivative, "providesDirectionalDerivative is false",
             (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[], size_t nz,
@@ -740,7 +1212,7 @@ UNSUPPORTED(fmi2GetIntegerStatus, "no integer status", (fmi2Component c, const f
 UNSUPPORTED(fmi2GetStringStatus, "doStep never returns fmi2Pending",
             (fmi2Component c, const fmi2StatusKind k, fmi2String *v))
 
-static fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+static fmi2Status impl_fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
 {
     INSTANCE;
     if (k != fmi2LastSuccessfulTime || !v)
@@ -749,7 +1221,7 @@ static fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi
     return fmi2OK;
 }
 
-static fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
+static fmi2Status impl_fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
 {
     INSTANCE;
     if (k != fmi2Terminated || !v)
@@ -757,6 +1229,22 @@ static fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, 
     *v = 0; /* the slave never asks to end the simulation */
     return fmi2OK;
 }
+
+/* -- every instance function: a live handle, Python usable (freeing a state needs neither Python nor a
+ * free depth), then the implementation inside a call, its messages delivered when it ends ---------- */
+#define CALLS(ret, name, params, args)                                                                    \
+    static fmi2Status name params                                                                         \
+    {                                                                                                     \
+        Call call_;                                                                                       \
+        if (!enter(&call_, c, #name))                                                                     \
+            return fmi2Error;                                                                             \
+        fmi2Status status_ = strcmp(#name, "fmi2FreeFMUstate") ? refused_entry(call_.x, #name) : fmi2OK;  \
+        if (status_ == fmi2OK)                                                                            \
+            status_ = impl_##name args;                                                                   \
+        leave(&call_);                                                                                    \
+        return status_;                                                                                   \
+    }
+FMI2_INSTANCE_FUNCTIONS(CALLS)
 
 /* -- the table the loader takes ------------------------------------------------------------------ */
 #define ENTRY(ret, name, params, args) .name = name,

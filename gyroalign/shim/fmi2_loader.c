@@ -12,6 +12,9 @@
  *      RTLD_GLOBAL (a C host: fmusim, the FMU Compliance Checker, a C++ tool),
  *      whatever LD_PRELOAD, PATH or PYTHONHOME the host has;
  *   3. dlopens the bridge beside this file and takes its function table.
+ * "Beside this file" is the absolute, symlink-free path resolved when this
+ * library is loaded (a constructor), so a host that dlopened a relative path
+ * and then changed its working folder still loads the FMU's own bridge.
  * If any of that fails, fmi2Instantiate logs one message naming what it looked
  * for and how to rebuild, and returns NULL.
  *
@@ -24,8 +27,10 @@
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <limits.h>
 #include <pthread.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "fmi2_api.h"
@@ -73,24 +78,33 @@ static int find_python(void)
     return 1;
 }
 
-static void load(void)
+/* the bridge's absolute path, resolved when this library is loaded (while the working folder is
+ * still the one a relative dlopen path was relative to); empty, with load_error set, on failure */
+static char bridge_path[PATH_MAX + 16];
+
+__attribute__((constructor)) static void locate(void)
 {
     static int anchor; /* an address inside this file */
     Dl_info self;
-    char path[4096];
+    char real[PATH_MAX];
     if (!dladdr(&anchor, &self) || !self.dli_fname) {
         fail("cannot locate the FMU binary", "dladdr failed");
         return;
     }
-    const char *dot = strrchr(self.dli_fname, '.');
-    int stem = dot ? (int)(dot - self.dli_fname) : (int)strlen(self.dli_fname);
-    if (snprintf(path, sizeof path, "%.*s_bridge.so", stem, self.dli_fname) >= (int)sizeof path) {
-        fail("path too long", self.dli_fname);
+    if (!realpath(self.dli_fname, real)) {
+        fail("cannot resolve the FMU binary's path", self.dli_fname);
         return;
     }
-    if (!find_python())
+    const char *dot = strrchr(real, '.'), *slash = strrchr(real, '/');
+    int stem = dot && dot > slash ? (int)(dot - real) : (int)strlen(real);
+    snprintf(bridge_path, sizeof bridge_path, "%.*s_bridge.so", stem, real);
+}
+
+static void load(void)
+{
+    if (!bridge_path[0] || !find_python())
         return;
-    bridge_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    bridge_lib = dlopen(bridge_path, RTLD_NOW | RTLD_LOCAL);
     if (!bridge_lib) {
         fail("cannot load the FMU's bridge", dlerror());
         return;
@@ -105,8 +119,10 @@ static void load(void)
 
 __attribute__((destructor)) static void unload(void)
 {
+    bridge = NULL;
     if (bridge_lib)
         dlclose(bridge_lib);
+    bridge_lib = NULL;
 }
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
