@@ -2,7 +2,8 @@
 
 Compiled once per source and compiler into the user's cache folder ($XDG_CACHE_HOME/gyroalign, else
 ~/.cache/gyroalign, else a folder in the temporary one; written to a temporary name and renamed, so
-parallel workers never load half a file) and loaded with the GIL kept during its calls
+parallel workers never load half a file; loaded only from a folder and file of this user's that no other
+user can write to: ``private_folder``, ``_trusted``) and loaded with the GIL kept during its calls
 (``ctypes.PyDLL``). It takes the steppers' buffers, connections and FMI function addresses as they are
 and calls them as ``Stepper`` does, so its results are the Python loop's bit for bit; it removes a
 foreign call per FMI call (about 1 µs each through ctypes). Without a C compiler, or if it cannot be
@@ -14,6 +15,7 @@ import ctypes
 import functools
 import hashlib
 import os
+import stat
 import subprocess
 import tempfile
 from ctypes import POINTER, c_int, c_longlong, c_size_t, c_void_p
@@ -51,10 +53,10 @@ def library():
     """The compiled loop with its argument types, or None (no compiler, or it failed: the Python loop runs)."""
     source = paths.shim_dir() / SOURCE
     cc = bridge.compiler_command()
-    name = f"cosim_loop-{hashlib.sha256(source.read_bytes() + ' '.join(cc).encode()).hexdigest()[:16]}.so"
+    name = compiled_name(source, cc)
     for folder in cache_dirs():
         try:
-            lib = ctypes.PyDLL(str(_compiled(cc, source, folder / name)))
+            lib = ctypes.PyDLL(str(_compiled(cc, source, private_folder(folder) / name)))
             break
         except (OSError, subprocess.CalledProcessError):
             continue
@@ -66,15 +68,48 @@ def library():
     return lib
 
 
+def compiled_name(source: Path, cc: list[str]) -> str:
+    """The cached library's file name: one per source and compiler command."""
+    return f"cosim_loop-{hashlib.sha256(source.read_bytes() + ' '.join(cc).encode()).hexdigest()[:16]}.so"
+
+
+def private_folder(folder: Path) -> Path:
+    """``folder``, created 0700 if missing; PermissionError unless it is a real folder (not a link) of
+    this user's that nobody else can write to (it is then made 0700): nothing is loaded from a folder
+    another user could have put a file in."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    st = os.lstat(folder)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o022:
+        raise PermissionError(f"{folder}: not a folder of user {os.getuid()} that only they can write to "
+                              f"(owner {st.st_uid}, mode {stat.filemode(st.st_mode)}): the compiled loop is not "
+                              "loaded from it")
+    os.chmod(folder, 0o700)
+    return folder
+
+
+def _trusted(target: Path) -> bool:
+    """True if ``target`` is a regular file of this user's that nobody else can write to."""
+    try:
+        st = os.lstat(target)
+    except FileNotFoundError:
+        return False
+    return stat.S_ISREG(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
 def _compiled(cc: list[str], source: Path, target: Path) -> Path:
-    """``target`` compiled from ``source`` unless it exists (written under a temporary name, then renamed)."""
-    if not target.exists():
-        target.parent.mkdir(parents=True, exist_ok=True)
+    """``target`` compiled from ``source`` unless it is already there and trusted (written under a
+    temporary name, then renamed over whatever was there)."""
+    if not _trusted(target):
         fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
         os.close(fd)
         try:
             subprocess.run([*cc, "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
                             "-fvisibility=hidden", "-o", tmp, str(source)], capture_output=True, check=True)
+            os.chmod(tmp, 0o700)
             os.replace(tmp, target)
         finally:
             if os.path.exists(tmp):
