@@ -94,18 +94,22 @@ def bridge_config(ident: str, guid: str, package: str, module: str, py: dict) ->
             f"static const char *const GA_PYTHON_PATH[] = {{{paths + ', ' if paths else ''}0}};\n")
 
 
-def compile_bridge(ident: str, guid: str, package: str, module: str, work: Path) -> dict[str, bytes] | None:
-    """Compile the loader (``<ident>.so``) and the bridge (``<ident>_bridge.so``) for this FMU;
-    {file name: bytes}, None without a compiler; RuntimeError with the compiler's message."""
+def compile_bridge(ident: str, guid: str, package: str, module: str, work: Path,
+                   cflags: tuple[str, ...] = ()) -> dict[str, bytes] | None:
+    """Compile the loader (``<ident>.so``) and the bridge (``<ident>_bridge.so``) for this FMU, with
+    ``cflags`` added (the tests' sanitizer build); {file name: bytes}, None without a compiler;
+    RuntimeError with the compiler's message."""
     cc = c_compiler()
     if cc is None:
         return None
     work.mkdir(parents=True, exist_ok=True)
     config = work / "bridge_config.h"
     config.write_text(bridge_config(ident, guid, package, module, python_record()))
+    # NDEBUG and the prefix map: no source path in the binary (Python's macros assert with __FILE__)
     common = [*cc, "-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall", "-Wextra", "-Wno-unused-parameter", "-Werror",
-              "-fvisibility=hidden",
-              "-pthread", "-include", str(config), f"-I{SHIM_DIR}"]
+              "-fvisibility=hidden", "-DNDEBUG", f"-ffile-prefix-map={SHIM_DIR}=gyroalign/shim",
+              f"-ffile-prefix-map={work}=build",
+              "-pthread", *cflags, "-include", str(config), f"-I{SHIM_DIR}"]
     jobs = {f"{ident}.so": [str(SHIM_DIR / "fmi2_loader.c"), "-ldl"],
             f"{ident}_bridge.so": [f"-I{sysconfig.get_paths()['include']}", str(SHIM_DIR / "fmi2_bridge.c"), "-lm"]}
     out = {}

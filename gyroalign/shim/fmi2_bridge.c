@@ -239,6 +239,17 @@ static void start_python(void)
 {
     if (Py_IsInitialized())
         return;
+#ifdef GA_PYTHON_MALLOC /* the sanitizer build (tests): Python's objects from malloc, so that ASan tracks them */
+    PyPreConfig pre;
+    PyPreConfig_InitIsolatedConfig(&pre);
+    pre.allocator = PYMEM_ALLOCATOR_MALLOC;
+    PyStatus pst = Py_PreInitialize(&pre);
+    if (PyStatus_Exception(pst)) {
+        snprintf(python_failure, sizeof python_failure, "pre-initialising Python failed: %s",
+                 pst.err_msg ? pst.err_msg : "?");
+        return;
+    }
+#endif
     PyConfig config;
     PyConfig_InitIsolatedConfig(&config);
     config.install_signal_handlers = 0;
