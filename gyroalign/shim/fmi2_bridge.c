@@ -223,6 +223,17 @@ static Slot *slot_of(const void *handle, unsigned char kind)
     return &slots[i];
 }
 
+/* unloading the library: the registry's memory goes with it, unless the host left something live */
+__attribute__((destructor)) static void forget_registry(void)
+{
+    for (size_t i = 0; i < n_slots; i++)
+        if (slots[i].kind != K_FREE)
+            return;
+    free(slots);
+    slots = NULL;
+    n_slots = 0;
+}
+
 static void stray(const char *fn, const void *handle, const char *what)
 {
     fprintf(stderr, "FMU %s: %s: %p is not a live %s of this FMU (freed, never created, or another FMU's): "
@@ -413,18 +424,30 @@ static const char LOADER[] =
     "            raise\n"
     "    return getattr(mod, cls)\n";
 
-static PyObject *loader; /* LOADER's load; GIL held */
-
+/* LOADER's load (borrowed; GIL held), made once per interpreter: kept in the interpreter's dict for
+ * extensions under a key naming this text, so that unloading and reloading the FMU's library (fmpy
+ * does on every instance) makes no new one */
 static PyObject *load_function(void)
 {
-    if (loader)
-        return loader;
+    static char key[64];
+    if (!key[0]) {
+        uint64_t h = 1469598103934665603ull;
+        for (const unsigned char *p = (const unsigned char *)LOADER; *p; p++)
+            h = (h ^ *p) * 1099511628211ull;
+        snprintf(key, sizeof key, "gyroalign_fmu_loader_%016llx", (unsigned long long)h);
+    }
+    PyObject *store = PyInterpreterState_GetDict(PyInterpreterState_Get());
+    PyObject *load = store ? PyDict_GetItemString(store, key) : NULL;
+    if (load || !store)
+        return load;
     PyObject *g = PyDict_New();
     PyObject *r = g ? PyRun_String(LOADER, Py_file_input, g, g) : NULL;
-    loader = r ? Py_XNewRef(PyDict_GetItemString(g, "load")) : NULL;
+    load = r ? PyDict_GetItemString(g, "load") : NULL;
+    if (load && PyDict_SetItemString(store, key, load) < 0)
+        load = NULL;
     Py_XDECREF(r);
-    Py_XDECREF(g);
-    return loader;
+    Py_XDECREF(g); /* the store holds load, and load its globals */
+    return load;
 }
 
 static void unbind(Instance *x)
