@@ -117,12 +117,25 @@ def _compiled(cc: list[str], source: Path, target: Path) -> Path:
     return target
 
 
+def check_rings(stepper) -> None:
+    """ValueError naming the stepper unless every ring has a row and every connection's lag is 0 or 1
+    (cosim_loop.c reads row (r − lag) mod rows with r ≥ 1, which must not be negative)."""
+    rows = [dn for _, _, dn, *_ in stepper.copies] + [sn for _, _, _, _, _, sn, _, _ in stepper.copies]
+    rows += [call[5] for call in stepper.sets + stepper.gets]
+    lags = [lag for *_, lag in stepper.copies]
+    if any(r < 1 for r in rows) or any(lag not in (0, 1) for lag in lags):
+        raise ValueError(f"{stepper.inst.name}: the compiled loop needs rings of at least one row and lags 0 or 1, "
+                         f"not rows {sorted(set(rows))}, lags {sorted(set(lags))}")
+
+
 class Loop:
     """The steppers (stepping.Stepper, connected, in data-flow order) as cosim_loop.c's units."""
 
     def __init__(self, lib, steppers):
         self.lib, self.steppers, self._keep = lib, steppers, []
         self.units = (Unit * len(steppers))()
+        for s in steppers:
+            check_rings(s)
         for u, s in zip(self.units, steppers):
             copies = (Copy * max(len(s.copies), 1))(*[Copy(*c) for c in s.copies])
             sets = (Call * max(len(s.sets), 1))(*[self._call(f, vr, n, base, stride, rows, discrete)

@@ -80,3 +80,21 @@ def test_private_folder_names_what_is_wrong(tmp_path):
     os.chmod(folder, 0o777)
     with pytest.raises(PermissionError, match=r"open: not a folder of user \d+ that only they can write to"):
         native_loop.private_folder(folder)
+
+
+class _Stepper:
+    """What check_rings reads of a stepping.Stepper."""
+
+    def __init__(self, rows=2, lag=1):
+        self.inst = type("Inst", (), {"name": "gyro"})()
+        self.copies = [(0, 8, rows, 0, 8, 2, 8, lag)]
+        self.sets, self.gets = [(0, 0, 1, 0, 8, rows, False)], [(0, 0, 1, 0, 8, 2)]
+
+
+@pytest.mark.parametrize("rows, lag", [(0, 1), (2, 2), (2, -1)])
+def test_rings_the_compiled_loop_cannot_index_are_refused(rows, lag):
+    """A ring without rows (a division by zero in C) or a lag other than 0/1 (a negative row): ValueError
+    naming the instance, before any call."""
+    with pytest.raises(ValueError, match=r"gyro: the compiled loop needs rings of at least one row and lags 0 or 1"):
+        native_loop.check_rings(_Stepper(rows, lag))
+    native_loop.check_rings(_Stepper())
