@@ -3,7 +3,8 @@
 1. stage: copy ``gyroalign_components/__init__.py``, ``gyroalign_components/common/*.py`` and
    ``gyroalign_components/<name>/`` (code and shipped profiles) as package ``gyroalign_components_<name>``
    next to a generated slave script ``gyroalign_components_<name>_slave.py`` (module names unique
-   per FMU, PythonFMU #228);
+   per FMU, PythonFMU #228; the linux64 bridge imports both from the FMU's resources under names
+   unique to each build and copy, see fmi2_bridge.c);
 2. pythonfmu's builder builds the FMU (state handling and serialisation on);
 3. the modelDescription is rewritten from the core's PORTS (gyroalign.model_description);
 4. linux64: our loader + bridge replace pythonfmu's binary (gyroalign.bridge); the win64

@@ -13,6 +13,7 @@ import functools
 import os
 import re
 import shutil
+import site
 import subprocess
 import sys
 import sysconfig
@@ -381,6 +382,47 @@ def test_a_missing_resources_folder_is_an_error_naming_it(tmp_path_factory, tmp_
     assert "'http://example.com/r' is not a file: URI or an absolute path" in r.stdout
 
 
+FMPY_FORK_AND_EXIT = textwrap.dedent("""
+    import atexit, os, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(sys.argv[1])
+    d = extract(sys.argv[1])
+    def make(name):
+        f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="Toy", instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        return f
+    f = make("parent")
+    f.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+    pid = os.fork()  # the forking thread holds the GIL, as multiprocessing's workers are made
+    if pid == 0:
+        f.doStep(currentCommunicationPoint=0.01, communicationStepSize=0.01)
+        g = make("child")
+        g.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)
+        print("CHILD", f.getReal([0])[0], flush=True)
+        os._exit(0)
+    print("CHILD EXIT", os.waitpid(pid, 0)[1], flush=True)
+    at_exit = make("freed at exit")
+    atexit.register(at_exit.freeInstance)
+    kept = make("never freed")  # alive when Python finalises: the process exits cleanly
+""")
+
+
+def test_a_python_host_forks_and_exits_with_live_instances(tmp_path_factory, tmp_path):
+    """In fmpy: os.fork (the GIL held) leaves the FMU usable in the child (old and new instances);
+    an instance freed by an atexit handler and one never freed: exit code 0."""
+    a, _ = _toy_pair(str(tmp_path_factory.mktemp("pair")))
+    script = tmp_path / "fork.py"
+    script.write_text(FMPY_FORK_AND_EXIT)
+    for _ in range(3):
+        r = subprocess.run([sys.executable, str(script), str(a)], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert "CHILD 2.0" in r.stdout and "CHILD EXIT 0" in r.stdout, r.stdout + r.stderr[-2000:]
+
+
 # -- what the binaries record -------------------------------------------------------------------------------
 def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory):
     """Every absolute path in the strings of every built FMU's linux64 binaries lies under the Python
@@ -388,7 +430,8 @@ def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory)
     temporary folder, or the working folder."""
     out = tmp_path_factory.mktemp("strings-build")
     fmus = build.build_fmus(out)
-    allowed = [str(Path(p).resolve()) for p in (sys.prefix, sys.base_prefix)] + [sys.prefix, sys.base_prefix]
+    roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]  # the user site: python_record keeps it
+    allowed = roots + [str(Path(p).resolve()) for p in roots]
     forbidden = {str(CHECKOUT), str(out), os.getcwd(), str(Path(os.environ.get("TMPDIR", "/tmp")).resolve())}
     found = {}
     for fmu in fmus:
