@@ -169,12 +169,22 @@ def test_a_logger_lock_held_around_another_instances_step_cannot_deadlock(host, 
     assert messages >= 300
 
 
-def test_fork_while_another_thread_runs_python_is_refused_not_hung(host, toy):
-    """Five forks while a thread steps (its logger sleeps 1 ms): each child's calls return fmi2Error at
-    once (Python cannot be used in it) and the child exits 0; the parent goes on."""
+def test_a_logger_whose_calls_fail_nests_a_bounded_depth(host, toy):
+    """Each re-entry from the logger fails and logs, which re-enters again: the nesting stops at 8 calls
+    (8 messages, the ninth call refused on stderr), no stack overflow."""
+    st, out, err = run(host, toy, "reentrant-errors")
+    assert st["get-bad-vr"] == 3
+    assert "messages 8 reentries 8" in out, out
+    assert "more than 8 FMI calls nested through the logger" in err
+
+
+def test_fork_while_another_thread_runs_python(host, toy):
+    """Five forks while another thread steps (its logger sleeps 1 ms): the fork is prepared as os.fork
+    does (the GIL taken first), so each child steps and gets with fmi2OK and exits 0 (the old binary's
+    child hung at its first call in 8 of 9 runs); the parent goes on."""
     st, out, err = run(host, toy, "fork")
     for k in range(5):
-        assert f"child {k} step 3 get 3" in out and f"child {k} exit 0" in out, out
+        assert f"child {k} step 0 get 0" in out and f"child {k} exit 0" in out, out
     assert st["parent-step"] == 0
 
 

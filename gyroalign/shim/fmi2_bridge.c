@@ -22,10 +22,10 @@
  *   at build time (only the Python installation's own folders), no signal
  *   handlers; and it is never finalised: numpy cannot be re-initialised in one
  *   process, and finalising at exit is what crashed the stock binary. Once the
- *   interpreter is gone (a host's Py_FinalizeEx, the exit of a Python host) or
- *   unusable (a fork by a thread that did not hold the GIL), nothing touches
- *   Python: fmi2FreeInstance and fmi2FreeFMUstate free the C side, every other
- *   call is fmi2Error with a message.
+ *   interpreter is gone (a host's Py_FinalizeEx, the exit of a Python host),
+ *   nothing touches Python: fmi2FreeInstance and fmi2FreeFMUstate free the C
+ *   side, every other call is fmi2Error with a message. A fork is prepared as
+ *   os.fork does (atfork handlers), so the child can use the FMU.
  *   Code: the slave and its package are imported from this FMU copy's
  *   resources folder by file location, under module names unique to the copy
  *   (<package>_<GUID hex>_<hash of the folder>), with nothing added to
@@ -243,8 +243,6 @@ static void stray(const char *fn, const void *handle, const char *what)
 /* -- the interpreter -------------------------------------------------------------- */
 static pthread_once_t python_once = PTHREAD_ONCE_INIT;
 static char python_failure[1024]; /* empty once an interpreter runs */
-static int forked_without_gil;    /* this process is a fork made while another thread could hold the GIL */
-static int fork_held_gil;
 
 static void start_python(void)
 {
@@ -283,21 +281,40 @@ static void start_python(void)
     PyEval_SaveThread(); /* release the GIL; every call takes it with PyGILState_Ensure */
 }
 
-/* fork: the registry lock is taken across it; a child forked by a thread that did not hold the GIL
- * (another thread may have held it: it is then held forever in the child) never enters Python */
+/* fork (pthread_atfork), as os.fork does it: the forking thread takes the GIL if it does not hold it (so
+ * no other thread is inside Python), Python's own before/after-fork work runs, and the registry lock is
+ * held across (taken after the GIL: a thread holding the registry lock never waits for the GIL). The
+ * child can then use the FMU. */
+static const char *python_unusable(void);
+static PyGILState_STATE fork_gil;
+static int fork_took_gil;
+
 static void before_fork(void)
 {
+    fork_took_gil = Py_IsInitialized() && !python_unusable() && !PyGILState_Check();
+    if (fork_took_gil) {
+        fork_gil = PyGILState_Ensure();
+        PyOS_BeforeFork();
+    }
     pthread_mutex_lock(&registry_lock);
-    fork_held_gil = !Py_IsInitialized() || PyGILState_Check();
 }
 
-static void after_fork_parent(void) { pthread_mutex_unlock(&registry_lock); }
+static void after_fork_parent(void)
+{
+    pthread_mutex_unlock(&registry_lock);
+    if (fork_took_gil) {
+        PyOS_AfterFork_Parent();
+        PyGILState_Release(fork_gil);
+    }
+}
 
 static void after_fork_child(void)
 {
     pthread_mutex_unlock(&registry_lock);
-    if (!fork_held_gil)
-        forked_without_gil = 1;
+    if (fork_took_gil) {
+        PyOS_AfterFork_Child();
+        PyGILState_Release(fork_gil);
+    }
 }
 
 static pthread_once_t fork_once = PTHREAD_ONCE_INIT;
@@ -306,9 +323,6 @@ static void watch_fork(void) { pthread_atfork(before_fork, after_fork_parent, af
 /* why Python cannot be entered now, or NULL */
 static const char *python_unusable(void)
 {
-    if (forked_without_gil)
-        return "this process was forked by a thread that did not hold Python's GIL, so the FMU's Python cannot be "
-               "used in it (fork before loading the FMU, or from a thread that holds the GIL, as os.fork does)";
     if (!Py_IsInitialized())
         return "the host has finalised Python (Py_FinalizeEx): the instance can only be freed";
 #if PY_VERSION_HEX >= 0x030D0000
@@ -378,7 +392,6 @@ static void leave(Call *k)
 {
     Instance *x = k->x;
     current = k->outer;
-    depth--;
     fmi2CallbackFunctions host = x->host;
     char *name = k->head ? strdup(x->name) : NULL;
     pthread_mutex_lock(&registry_lock);
@@ -386,15 +399,20 @@ static void leave(Call *k)
     pthread_mutex_unlock(&registry_lock);
     if (last)
         destroy(x);
-    deliver(k->head, &host, name ? name : "?");
+    deliver(k->head, &host, name ? name : "?"); /* still counted in depth: calls from the logger nest */
     free(name);
+    depth--;
 }
 
-/* the status of a call that may not run now (nested too deep, Python gone), with its message */
+/* the status of a call that may not run now (nested too deep: on stderr, since a message to the logger
+ * would nest once more; Python gone: a message) */
 static fmi2Status refused_entry(Instance *x, const char *fn)
 {
-    if (depth > MAX_DEPTH)
-        return say(x, fmi2Error, "%s: %s: more than %d FMI calls nested through the logger", x->name, fn, MAX_DEPTH);
+    if (depth > MAX_DEPTH) {
+        fprintf(stderr, "FMU %s: %s: more than %d FMI calls nested through the logger: fmi2Error\n",
+                GA_MODEL_IDENTIFIER, fn, MAX_DEPTH);
+        return fmi2Error;
+    }
     const char *why = python_unusable();
     return why ? say(x, fmi2Error, "%s: %s: %s", x->name, fn, why) : fmi2OK;
 }
@@ -786,12 +804,12 @@ static fmi2Component instantiate FMI2_INSTANTIATE_PARAMS
     depth++;
     void *handle = create(x, fmuType, guid, resources);
     current = k.outer;
-    depth--;
     char *name = strdup(x->name);
     if (!handle)
         destroy(x);
     deliver(k.head, functions, name ? name : "?"); /* the logger may free the instance: x is not used after */
     free(name);
+    depth--;
     return handle;
 }
 

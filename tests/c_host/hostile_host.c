@@ -9,9 +9,10 @@
  * (tests/fmu_toy): Real parameter gain, Real input u[0], Integer output count, String parameter mode,
  * Boolean input running. Cases:
  *   reentrant     a logger that calls fmi2GetString on the instance for every message
+ *   reentrant-errors  the same with a bad value reference: each re-entry fails and logs again
  *   free-in-logger  a logger that frees the instance at its first message
  *   logger-lock   two threads; the logger takes a host lock, which one thread holds around fmi2DoStep
- *   fork          fork while another thread steps (its logger sleeps 1 ms); the child calls the FMU
+ *   fork          fork while another thread steps (its logger sleeps 1 ms); the child steps an instance
  *   null-arrays   NULL value and value-reference arrays with n = 1, every getter and setter
  *   double-free   fmi2FreeInstance twice, then calls on the freed and on made-up handles
  *   reset-fail    fmi2Reset while the file ARG exists (the toy's constructor then fails), calls after it
@@ -84,6 +85,7 @@ static void plain_logger(void *env, const char *name, int status, const char *ca
 }
 
 static Component logged; /* the instance the re-entrant loggers act on */
+static VR reentry_vr;     /* the String the re-entrant logger gets (a bad one: every re-entry logs again) */
 static int messages, reentries;
 
 static void reentrant_logger(void *env, const char *name, int status, const char *category, const char *fmt, ...)
@@ -97,7 +99,7 @@ static void reentrant_logger(void *env, const char *name, int status, const char
     messages++;
     const char *mode = NULL;
     reentries++;
-    int s = F.get_string(logged, &vr_mode, 1, &mode);
+    int s = F.get_string(logged, &reentry_vr, 1, &mode);
     fprintf(stderr, "REENTRY %d %s\n", s, s == 0 && mode ? mode : "-");
 }
 
@@ -210,6 +212,7 @@ static void show(const char *what, int status)
 static void case_reentrant(void)
 {
     Callbacks cb = callbacks(reentrant_logger);
+    reentry_vr = vr_mode;
     logged = make("reentrant", &cb);
     VR bad = 100000;
     double v;
@@ -219,6 +222,19 @@ static void case_reentrant(void)
     const char *mode = "bogus";
     show("set-mode", F.set_string(logged, &vr_mode, 1, &mode));
     show("exit-init", F.exit_init(logged)); /* the slave queues its message(s) */
+    printf("messages %d reentries %d\n", messages, reentries);
+    F.free_instance(logged);
+}
+
+/* the logger's own call fails and logs, whose logger call fails and logs ...: bounded, not a stack overflow */
+static void case_reentrant_errors(void)
+{
+    Callbacks cb = callbacks(reentrant_logger);
+    reentry_vr = 100000;
+    logged = make("reentrant-errors", &cb);
+    VR bad = 100000;
+    double v;
+    show("get-bad-vr", F.get_real(logged, &bad, 1, &v));
     printf("messages %d reentries %d\n", messages, reentries);
     F.free_instance(logged);
 }
@@ -609,7 +625,8 @@ int main(int argc, char **argv)
     static const struct {
         const char *name;
         void (*run)(void);
-    } plain[] = {{"reentrant", case_reentrant},   {"free-in-logger", case_free_in_logger},
+    } plain[] = {{"reentrant", case_reentrant},   {"reentrant-errors", case_reentrant_errors},
+                 {"free-in-logger", case_free_in_logger},
                  {"logger-lock", case_logger_lock}, {"fork", case_fork},
                  {"null-arrays", case_null_arrays}, {"double-free", case_double_free},
                  {"names", case_names},             {"integer-range", case_integer_range},
