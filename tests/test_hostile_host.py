@@ -188,6 +188,14 @@ def test_fork_while_another_thread_runs_python(host, toy):
     assert st["parent-step"] == 0
 
 
+def test_one_instance_called_from_two_threads(host, toy):
+    """Two threads call one instance at once (FMI 2.0 forbids it): a call that finds the instance busy on
+    the other thread is fmi2Error on stderr, nothing crashes, the instance stays usable."""
+    st, out, err = run(host, toy, "same-instance-threads")
+    assert st["get-after"] == 0
+    assert "errors" in out and "is in a call on another thread" in err
+
+
 # -- every argument and state checked ------------------------------------------------------------------
 def test_null_arrays_are_errors(host, toy):
     st, out, err = run(host, toy, "null-arrays")

@@ -34,8 +34,9 @@
  *   Instances: the host gets a handle (slot and generation in a registry of
  *   live instances and FMU states), never a pointer: a freed, unknown or
  *   foreign handle is fmi2Error with a message on stderr (there is no logger
- *   to use), never a use after free. An instance freed by another thread
- *   during a call is destroyed when that call ends.
+ *   to use), never a use after free; so is a call on an instance that another
+ *   thread is calling. An instance freed by another thread during a call is
+ *   destroyed when that call ends.
  *   Values: every Real/Integer/Boolean of the slave lives in its float64 array
  *   `_v` (by value reference); the bridge holds that buffer and does
  *   fmi2Get/Set of numbers in C, checking type and causality from the slave's
@@ -85,7 +86,8 @@ static const char *const CAUSALITY_NAME[] = {"parameter", "input", "output", "lo
 
 typedef struct {
     void *handle; /* what the host holds */
-    unsigned users; /* calls running on it (registry lock) */
+    unsigned users;   /* calls running on it (registry lock) */
+    pthread_t thread; /* the thread they run on */
     int freed;      /* freed by the host while a call ran: the last call destroys it */
     char *name;
     fmi2CallbackFunctions host;
@@ -365,15 +367,24 @@ static void python_leave(Instance *x, PyGILState_STATE g)
 
 /* -- calls: entered with a handle, left with the messages delivered -------------------------------- */
 /* the instance behind ``c`` for function ``fn``, counted as in use, with the call ``k`` begun; NULL
- * (message on stderr) for a handle that is not a live instance */
+ * (message on stderr) for a handle that is not a live instance, or one another thread is calling
+ * (FMI 2.0 allows one call at a time per instance; calls from its logger, on the same thread, nest) */
 static Instance *enter(Call *k, fmi2Component c, const char *fn)
 {
     pthread_mutex_lock(&registry_lock);
     Slot *slot = slot_of(c, K_INSTANCE);
     Instance *x = slot ? slot->p : NULL;
-    if (x)
+    int busy = x && x->users && !pthread_equal(x->thread, pthread_self());
+    if (x && !busy) {
+        x->thread = pthread_self();
         x->users++;
+    }
     pthread_mutex_unlock(&registry_lock);
+    if (busy) {
+        fprintf(stderr, "FMU %s: %s: instance %p is in a call on another thread (one call at a time per "
+                "instance): fmi2Error\n", GA_MODEL_IDENTIFIER, fn, c);
+        return NULL;
+    }
     if (!x) {
         stray(fn, c, "instance");
         return NULL;

@@ -13,6 +13,7 @@
  *   free-in-logger  a logger that frees the instance at its first message
  *   logger-lock   two threads; the logger takes a host lock, which one thread holds around fmi2DoStep
  *   fork          fork while another thread steps (its logger sleeps 1 ms); the child steps an instance
+ *   same-instance-threads  two threads call one instance at once
  *   null-arrays   NULL value and value-reference arrays with n = 1, every getter and setter
  *   double-free   fmi2FreeInstance twice, then calls on the freed and on made-up handles
  *   reset-fail    fmi2Reset while the file ARG exists (the toy's constructor then fails), calls after it
@@ -299,6 +300,37 @@ static void case_logger_lock(void)
     printf("logger-lock done messages %d\n", messages);
     F.free_instance(pair[0]);
     F.free_instance(pair[1]);
+}
+
+static long busy_errors[2];
+static void *hammer(void *arg)
+{
+    /* both threads get a String (a call into Python) and set a Real of the same instance: one call at a
+     * time, a call while the other thread's runs refused */
+    long who = (long)arg;
+    double u = 0.1;
+    const char *mode;
+    for (int i = 0; i < 2000; i++) {
+        int s = F.get_string(pair[0], &vr_mode, 1, &mode), t = F.set_real(pair[0], &vr_u0, 1, &u);
+        busy_errors[who] += (s == 3) + (t == 3);
+    }
+    return NULL;
+}
+
+static void case_same_instance_threads(void)
+{
+    Callbacks cb = callbacks(plain_logger);
+    pair[0] = make("shared", &cb);
+    initialise(pair[0], 2.0);
+    pthread_t a, b;
+    pthread_create(&a, NULL, hammer, (void *)0L);
+    pthread_create(&b, NULL, hammer, (void *)1L);
+    pthread_join(a, NULL);
+    pthread_join(b, NULL);
+    printf("errors %ld %ld\n", busy_errors[0], busy_errors[1]);
+    double y;
+    show("get-after", F.get_real(pair[0], &vr_u0, 1, &y));
+    F.free_instance(pair[0]);
 }
 
 static void case_fork(void)
@@ -628,6 +660,7 @@ int main(int argc, char **argv)
     } plain[] = {{"reentrant", case_reentrant},   {"reentrant-errors", case_reentrant_errors},
                  {"free-in-logger", case_free_in_logger},
                  {"logger-lock", case_logger_lock}, {"fork", case_fork},
+                 {"same-instance-threads", case_same_instance_threads},
                  {"null-arrays", case_null_arrays}, {"double-free", case_double_free},
                  {"names", case_names},             {"integer-range", case_integer_range},
                  {"deserialize", case_deserialize}};
