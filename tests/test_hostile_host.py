@@ -349,15 +349,16 @@ def fmpy_runs(tmp_path, *fmus):
     return json.loads(r.stdout.splitlines()[-1])
 
 
-def test_fmpy_runs_one_fmu_twice_and_leaves_sys_path_and_modules(tmp_path_factory, tmp_path):
-    """simulate_fmu twice on one FMU in one process (fmpy deletes each extracted copy): both runs
-    give the same numbers; sys.path is unchanged, and the only new modules are the FMU's own, under
-    names unique to each copy (none under the fixed package name)."""
+def test_fmpy_runs_one_fmu_again_and_leaves_sys_path_and_modules(tmp_path_factory, tmp_path):
+    """simulate_fmu three times on one FMU in one process (fmpy deletes each extracted copy): the runs
+    give the same numbers; sys.path is unchanged; the only new modules are the FMU's own, under a
+    name unique to the copy (none under the fixed package name), and only the last copy's are kept
+    (a deleted copy's modules are dropped at the next instantiation)."""
     a, _ = _toy_pair(str(tmp_path_factory.mktemp("pair")))
-    got = fmpy_runs(tmp_path, a, a)
-    assert got["y"][0] == got["y"][1] and got["path_same"] and got["fixed"] == []
+    got = fmpy_runs(tmp_path, a, a, a)
+    assert got["y"][0] == got["y"][1] == got["y"][2] and got["path_same"] and got["fixed"] == []
     roots = {m.split(".")[0] for m in got["new"]}
-    assert len(roots) == 2 and all(re.fullmatch(r"gyroalign_components_toy_[0-9a-f]{32}_[0-9a-f]{16}", m)
+    assert len(roots) == 1 and all(re.fullmatch(r"gyroalign_components_toy_[0-9a-f]{32}_[0-9a-f]{16}", m)
                                    for m in roots), roots
 
 

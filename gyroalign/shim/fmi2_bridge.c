@@ -96,6 +96,7 @@ typedef struct {
     double start, time; /* start time; end of the last successful step */
     char *resources;    /* the resources folder (an absolute, resolved path) */
     char *unique;       /* the module name of this copy's package */
+    int loaded;         /* counted as a user of the copy's modules (LOADER's load, until release) */
     PyObject *slave, *queue;
     Py_buffer values; /* the slave's _v */
     double *v;
@@ -429,11 +430,17 @@ static fmi2Status refused_entry(Instance *x, const char *fn)
 }
 
 /* -- the slave -------------------------------------------------------------------- */
-/* the slave class of the FMU copy in ``resources``: its package and the slave script executed from
- * their files under the unique name (registered in sys.modules, which relative imports need; a
- * failed import leaves none of them there); nothing is added to sys.path */
+/* load: the slave class of the FMU copy in ``resources``: its package and the slave script executed
+ * from their files under the unique name (registered in sys.modules, which relative imports need; a
+ * failed import leaves none of them there); nothing is added to sys.path. Each successful load counts
+ * a user of the copy until its release; the modules of a copy without users whose folder is gone (fmpy
+ * deletes each extracted copy) are dropped at the next load, so repeated runs keep no dead copies. */
 static const char LOADER[] =
     "import importlib.util, os, sys\n"
+    "_users = {}  # unique name -> [resources folder, users]\n"
+    "def _drop(unique):\n"
+    "    for m in [m for m in sys.modules if m == unique or m.startswith(unique + '.')]:\n"
+    "        del sys.modules[m]\n"
     "def _exec(name, path, search):\n"
     "    spec = importlib.util.spec_from_file_location(name, path, submodule_search_locations=search)\n"
     "    mod = importlib.util.module_from_spec(spec)\n"
@@ -441,6 +448,10 @@ static const char LOADER[] =
     "    spec.loader.exec_module(mod)\n"
     "    return mod\n"
     "def load(resources, package, unique, slave, cls):\n"
+    "    for u, (folder, n) in list(_users.items()):\n"
+    "        if n <= 0 and u != unique and not os.path.isdir(folder):\n"
+    "            del _users[u]\n"
+    "            _drop(u)\n"
     "    mod = sys.modules.get(unique + '._slave')\n"
     "    if mod is None:\n"
     "        try:\n"
@@ -448,15 +459,19 @@ static const char LOADER[] =
     "            _exec(unique, os.path.join(root, '__init__.py'), [root])\n"
     "            mod = _exec(unique + '._slave', os.path.join(resources, slave + '.py'), None)\n"
     "        except BaseException:\n"
-    "            for m in [m for m in sys.modules if m == unique or m.startswith(unique + '.')]:\n"
-    "                del sys.modules[m]\n"
+    "            _drop(unique)\n"
     "            raise\n"
-    "    return getattr(mod, cls)\n";
+    "    found = getattr(mod, cls)\n"
+    "    _users.setdefault(unique, [resources, 0])[1] += 1\n"
+    "    return found\n"
+    "def release(unique):\n"
+    "    if unique in _users:\n"
+    "        _users[unique][1] -= 1\n";
 
-/* LOADER's load (borrowed; GIL held), made once per interpreter: kept in the interpreter's dict for
- * extensions under a key naming this text, so that unloading and reloading the FMU's library (fmpy
- * does on every instance) makes no new one */
-static PyObject *load_function(void)
+/* LOADER's function ``name`` (borrowed; GIL held); LOADER runs once per interpreter, its namespace kept
+ * in the interpreter's dict for extensions under a key naming its text, so that unloading and
+ * reloading the FMU's library (fmpy does on every instance) makes no new one */
+static PyObject *loader_function(const char *name)
 {
     static char key[64];
     if (!key[0]) {
@@ -466,21 +481,31 @@ static PyObject *load_function(void)
         snprintf(key, sizeof key, "gyroalign_fmu_loader_%016llx", (unsigned long long)h);
     }
     PyObject *store = PyInterpreterState_GetDict(PyInterpreterState_Get());
-    PyObject *load = store ? PyDict_GetItemString(store, key) : NULL;
-    if (load || !store)
-        return load;
-    PyObject *g = PyDict_New();
-    PyObject *r = g ? PyRun_String(LOADER, Py_file_input, g, g) : NULL;
-    load = r ? PyDict_GetItemString(g, "load") : NULL;
-    if (load && PyDict_SetItemString(store, key, load) < 0)
-        load = NULL;
-    Py_XDECREF(r);
-    Py_XDECREF(g); /* the store holds load, and load its globals */
-    return load;
+    PyObject *g = store ? PyDict_GetItemString(store, key) : NULL;
+    if (!g && store) {
+        PyObject *fresh = PyDict_New();
+        PyObject *r = fresh ? PyRun_String(LOADER, Py_file_input, fresh, fresh) : NULL;
+        if (r && PyDict_SetItemString(store, key, fresh) == 0)
+            g = fresh;
+        Py_XDECREF(r);
+        Py_XDECREF(fresh); /* the store holds it */
+    }
+    PyObject *f = g ? PyDict_GetItemString(g, name) : NULL;
+    if (g && !f && !PyErr_Occurred())
+        PyErr_Format(PyExc_RuntimeError, "the FMU's module loader has no %s", name);
+    return f;
 }
 
 static void unbind(Instance *x)
 {
+    if (x->loaded) { /* one user of the copy's modules less */
+        PyObject *release = loader_function("release");
+        PyObject *r = release ? PyObject_CallFunction(release, "(s)", x->unique) : NULL;
+        if (!r)
+            python_error(x, "releasing the FMU's modules");
+        Py_XDECREF(r);
+        x->loaded = 0;
+    }
     if (x->v)
         PyBuffer_Release(&x->values);
     x->v = NULL;
@@ -532,13 +557,14 @@ static void drain(Instance *x)
 /* construct the slave and take its values buffer, table, names and log queue; GIL held */
 static fmi2Status bind(Instance *x)
 {
-    PyObject *load = load_function();
+    PyObject *load = loader_function("load");
     if (!load)
         return python_error(x, "the FMU's module loader");
     PyObject *cls = PyObject_CallFunction(load, "(NsssS)", PyUnicode_DecodeFSDefault(x->resources), GA_PACKAGE,
                                           x->unique, GA_SLAVE_MODULE, PyUnicode_FromString(GA_MODEL_IDENTIFIER));
     if (!cls)
         return python_error(x, "importing " GA_SLAVE_MODULE " from the resources folder");
+    x->loaded = 1;
     PyObject *args = PyTuple_New(0);
     PyObject *kw = Py_BuildValue("{s:N,s:N,s:O}", "instance_name",
                                  PyUnicode_DecodeUTF8(x->name, (Py_ssize_t)strlen(x->name), "backslashreplace"),
@@ -735,7 +761,7 @@ static void destroy(Instance *x)
             slots[i] = (Slot){.gen = slots[i].gen};
         }
     pthread_mutex_unlock(&registry_lock);
-    if ((x->slave || x->v || n) && !python_unusable()) {
+    if ((x->slave || x->v || x->loaded || n) && !python_unusable()) {
         PyGILState_STATE g = PyGILState_Ensure();
         unbind(x);
         for (size_t i = 0; i < n; i++)
