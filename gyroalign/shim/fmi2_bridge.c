@@ -620,11 +620,23 @@ static fmi2Status bind(Instance *x)
     return s;
 }
 
+/* fmi2OK if the instance has its slave (it does unless its fmi2Reset failed) */
+static fmi2Status has_slave(Instance *x, const char *fn)
+{
+    return x->slave ? fmi2OK
+                    : say(x, fmi2Error, "%s: %s: the instance has no model (its fmi2Reset failed): only fmi2Reset "
+                          "and fmi2FreeInstance can be called", x->name, fn);
+}
+
 /* call slave.<method>(args...) and return its fmi2Status (an int result; None = OK); GIL held */
 static fmi2Status call(Instance *x, const char *method, PyObject *args)
 {
     if (!args)
         return python_error(x, method);
+    if (!x->slave) {
+        Py_DECREF(args);
+        return has_slave(x, method);
+    }
     PyObject *f = PyObject_GetAttrString(x->slave, method);
     PyObject *r = f ? PyObject_Call(f, args, NULL) : NULL;
     Py_XDECREF(f);
@@ -643,13 +655,6 @@ static fmi2Status call(Instance *x, const char *method, PyObject *args)
     return s;
 }
 
-/* fmi2OK if the instance has its slave (it does unless its fmi2Reset failed) */
-static fmi2Status has_slave(Instance *x, const char *fn)
-{
-    return x->slave ? fmi2OK
-                    : say(x, fmi2Error, "%s: %s: the instance has no model (its fmi2Reset failed): only fmi2Reset "
-                          "and fmi2FreeInstance can be called", x->name, fn);
-}
 
 /* -- state machine ---------------------------------------------------------------------- */
 #define ALLOWED(...) (allowed_in(x->state, (State[]){__VA_ARGS__}, sizeof((State[]){__VA_ARGS__}) / sizeof(State)))
