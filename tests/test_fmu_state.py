@@ -172,7 +172,8 @@ def test_a_state_holds_no_code():
             for v in j:
                 walk(v)
     walk(json.loads(text))
-    assert found and found <= classes and all(n.startswith("gyroalign_components.") for n in found)
+    assert found and found <= classes  # named within the model package: the same in every copy of the FMU
+    assert all(not n.startswith("gyroalign_components") for n in found)
     again = FuzzyEKF()
     again.set_state(text)
     assert again.get_state() == text

@@ -28,7 +28,7 @@ def plant(folder, marker):
     """A library under the loop's cache name in ``folder`` that creates ``marker`` when loaded."""
     src = folder.parent / f"plant-{folder.name}.c"
     src.write_text(PLANT % marker)
-    name = native_loop.compiled_name(paths.shim_dir() / native_loop.SOURCE, bridge.compiler_command())
+    name = native_loop.compiled_name(paths.loop_source_dir() / native_loop.SOURCE, bridge.compiler_command())
     subprocess.run([CC, "-shared", "-fPIC", "-o", str(folder / name), str(src)], check=True)
     return folder / name
 

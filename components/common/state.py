@@ -55,7 +55,7 @@ def encode(x, where: str = "state"):
         return {"rng": x.bit_generator.state}
     if hasattr(x, "__dict__") and not hasattr(type(x), "__slots__"):
         cls = type(x)
-        return {"o": f"{cls.__module__}:{cls.__qualname__}",
+        return {"o": f"{_within(cls.__module__)}:{cls.__qualname__}",
                 "d": [[_key(k, where), encode(v, f"{where}.{k}")] for k, v in vars(x).items()]}
     raise StateError(f"{where}: a {type(x).__name__} cannot be stored")
 
@@ -151,8 +151,15 @@ def _generator(state, where):
     return np.random.Generator(bg)
 
 
+def _within(module: str) -> str:
+    """A module's name within its model package (``gyro.noise``): the same in every copy of the FMU,
+    whatever name the copy's package is imported under."""
+    return module.partition(".")[2] or module
+
+
 def package_classes(package: str, modules: dict) -> dict:
-    """"module:Class" -> class of every class defined in the already imported modules of
+    """"module:Class" (the module named within the package) -> class of every class defined in the
+    already imported modules of
     ``package`` (``modules``: sys.modules) whose instances ``decode`` may create: plain classes
     (object's own ``__new__``, no ``__slots__``, not exceptions)."""
     out = {}
@@ -162,7 +169,7 @@ def package_classes(package: str, modules: dict) -> dict:
         for cls in list(vars(mod).values()):
             if isinstance(cls, type) and cls.__module__ == name and cls.__new__ is object.__new__ \
                     and not hasattr(cls, "__slots__") and not issubclass(cls, BaseException):
-                out[f"{name}:{cls.__qualname__}"] = cls
+                out[f"{_within(name)}:{cls.__qualname__}"] = cls
     return out
 
 
