@@ -120,3 +120,16 @@ def test_a_lock_left_by_a_sweep_that_is_gone_is_taken_over(pitch, tmp_path):
     (out / engine.LOCK).write_text(json.dumps({"pid": int(gone.stdout), "host": socket.gethostname(), "since": "x"}))
     table = batch.run(batch.plan(pitch, stop_time=0.1), out, workers=1)
     assert list(table["status"]) == ["ok"] and not (out / engine.LOCK).exists()
+
+
+def test_a_bad_parameter_file_is_named_as_what_it_is(pitch, tmp_path):
+    """fmpy calls every file it validates SystemStructure.ssd: the message names the .ssv and its fault."""
+    bad = tmp_path / "bad.ssv"
+    bad.write_text('<?xml version="1.0"?>\n<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/'
+                   'SystemStructureParameterValues" version="1.0" name="x"><ssv:Parameters><ssv:Parameter '
+                   'name="gyro.arw[1]"><ssv:Real valu="1"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>\n')
+    with pytest.raises(SimulationError) as e:
+        master.simulate(pitch, stop_time=1.0, ssv=bad)
+    text = str(e.value)
+    assert text.startswith(f"{bad}: not a valid SSP 1.0 parameter set (.ssv): ") and "'valu'" in text
+    assert "SystemStructure.ssd" not in text

@@ -227,8 +227,9 @@ def parameter_values(instances, ssv, parameters) -> dict:
             raise SimulationError(f"parameter file {str(path)!r} does not exist")
         try:
             ps = read_ssv(str(path))
-        except Exception as e:
-            raise SimulationError(f"{path}: invalid parameter set: {e}") from None
+        except Exception as e:  # fmpy names every file it validates "SystemStructure.ssd"
+            why = str(e).replace("Failed to validate SystemStructure.ssd:", "").strip()
+            raise SimulationError(f"{path}: not a valid SSP 1.0 parameter set (.ssv): {why}") from None
         extra += [(p.name, p.type, p.value) for p in ps.parameters]
     for name, value in (parameters or {}).items():
         extra.append((name, None, value))
