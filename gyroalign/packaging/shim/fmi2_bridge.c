@@ -1068,7 +1068,8 @@ static fmi2Status impl_fmi2GetString(fmi2Component c, const fmi2ValueReference v
         s = PyErr_Occurred() ? python_error(x, "get_string") : say(x, fmi2Error, "%s: get_string failed", x->name);
     for (size_t i = 0; s == fmi2OK && i < n; i++) {
         PyObject *item = PyList_GET_ITEM(r, (Py_ssize_t)i);
-        PyObject *b = PyUnicode_Check(item) ? PyUnicode_AsEncodedString(item, "utf-8", "backslashreplace") : NULL;
+        /* the bytes that were set come back as they were: surrogateescape undoes set_string's decoding */
+        PyObject *b = PyUnicode_Check(item) ? PyUnicode_AsEncodedString(item, "utf-8", "surrogateescape") : NULL;
         if (!b)
             s = PyErr_Occurred() ? python_error(x, "get_string")
                                  : say(x, fmi2Error, "%s: get_string: value %zu is not a str", x->name, i);
@@ -1095,7 +1096,9 @@ static fmi2Status impl_fmi2SetString(fmi2Component c, const fmi2ValueReference v
     PyGILState_STATE g = python_enter();
     PyObject *values = PyList_New((Py_ssize_t)n);
     for (size_t i = 0; values && i < n; i++) {
-        PyObject *u = PyUnicode_DecodeUTF8(v[i], (Py_ssize_t)strlen(v[i]), "replace");
+        /* bytes pass through: UTF-8 as text, any other byte as a lone surrogate (Python's surrogateescape,
+           which its file functions turn back into the same bytes: a non-UTF-8 file name works) */
+        PyObject *u = PyUnicode_DecodeUTF8(v[i], (Py_ssize_t)strlen(v[i]), "surrogateescape");
         if (!u)
             Py_CLEAR(values);
         else
