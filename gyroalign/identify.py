@@ -1,0 +1,360 @@
+"""Identify the platform's mechanism from what a real rig records: the encoders and the gyro.
+
+A rig has its commands, its encoders' ``q_meas`` (the motor side of each transmission) and its gyro's rate;
+it has neither the true attitude nor the plant's parameters. After the encoders come, per actuator j, a
+play b_j and a compliance (f_j, ζ_j), and above them the plate's modes (f_s, ζ_s) along the known axes V
+(platform README, points 3 and 5). What they add to the plate's rotation the gyro senses and the encoders'
+FK does not. The model, from the encoders alone, for given parameters:
+
+    q_B = play_b(q_meas),  v_B = q̇_meas while dragged else 0        (the play operator, centred at home)
+    ë + 2ζ_jω_j ė + ω_j² e = −(Δv_B/T), exact at T                    (transmission.py's discretisation)
+    θ_T,k = L_k (q_B + e − q_meas)_k                                  L_k: body rotation per joint, nominal FK
+    η̈ + 2ζ_sω_s η̇ + ω_s² η = −Vᵀα,  α = Δω_mech/T                     ω_mech = ω_FK + δω(θ_T), at the step ends
+    θ = θ_T + Vη,  ω = ω_FK + Δθ/T + ω_FK × θ_{k−1}                   (the step-mean body rate, to first order)
+    y = K̂⁻¹ rate = LP_40Hz(ω) + b_r + c_r t + n                       (the gyro, aligned; per run a bias and drift)
+
+and the fit: nonlinear least squares of the gyro's rate on the model over every run, the bias and drift of
+each run projected out. Frequencies start from a scan of each term over a log grid (a lightly damped mode
+fits only near its own frequency), then scipy's least_squares refines all of them together; standard errors
+from its Jacobian and the residual's variance (white-residual errors). A term the data do not support is
+switched off (``select``): the cost rises by less than ``SUPPORT`` residual variances without it, or its
+deflection on the runs is below ``NEGLIGIBLE``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, signal
+
+from gyroalign_components.gyro import analog
+from gyroalign_components.platform import kinematics as kin
+from gyroalign_components.platform.core import Platform
+from gyroalign_components.platform.servo import second_order
+
+from . import alignment, calibration, system
+
+DT = system.DT
+JOINTS = ("l1", "l2", "l3", "s1", "s2", "s3")
+MODES = ("roll", "pitch", "yaw")
+T_SCALES = np.geomspace(0.4, 12.0, 116)  # the transmissions' frequencies' common factor: 3 % steps
+M_SCALES = np.geomspace(0.4, 6.0, 92)  # the plate modes'
+LOCAL = np.geomspace(0.9, 1.1, 9)  # one frequency alone about its start
+B_SCALES = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # the plays' common factor
+F_REF, B_REF = 5.0, 0.3e-3  # Hz, m: where a design value is 0 (none), the scan's reference
+ZETA0 = 0.05  # the damping ratio of a design without one
+F_MAX = 45.0  # Hz: below the 10 ms step's Nyquist frequency
+SUPPORT = 25.0  # a term stays if dropping it raises the cost by more than this many residual variances
+NEGLIGIBLE = 2e-6  # rad: a term whose RMS rotation of the plate on the runs is below this is switched off
+
+
+@dataclass(frozen=True)
+class Log:
+    """One run as a rig records it: time (n,) s, encoders q_meas (n, 6) m, the gyro's rate (n, 3) rad/s."""
+
+    time: np.ndarray
+    q_meas: np.ndarray
+    rate: np.ndarray
+
+
+@dataclass
+class Run:
+    """A Log prepared for the fit: the nominal FK of the encoders and its linearisation."""
+
+    q: np.ndarray  # (n, 6) encoder values
+    v: np.ndarray  # (n, 6) their velocity at the step ends (central differences)
+    omega: np.ndarray  # (n, 3) the FK attitude's step-mean body rate (0 at k = 0)
+    L: np.ndarray  # (n, 3, 6) body rotation per joint displacement at the FK pose
+    y: np.ndarray  # (n, 3) the gyro's rate, aligned
+    basis: np.ndarray  # (n, 2) bias and drift regressors
+    cache: dict  # (j, b) -> play(...), (j, b, f, ζ) -> joint_deflection(...)
+
+
+def prepare(log: Log, align_matrix: np.ndarray, design: dict | None = None) -> Run:
+    """The FK of the encoders on the nominal geometry of ``design`` (Platform parameters), its body rate and
+    joint-to-body-rotation map L_k = E⁻¹(φ,θ)·∂[φ θ ψ]/∂q, and the aligned gyro rate."""
+    plat = Platform(**(design or {}))
+    geom, q = plat.nominal, np.asarray(log.q_meas, float)
+    fk = kin.ForwardKinematics(geom, 1e-12, 50)
+    X, _, ok = fk.solve(q[0].tolist(), plat.home)
+    if not ok:
+        raise IdentifyError("q_meas", q[0], "the first encoder sample has no pose on the nominal geometry")
+    fk.start(X, q[0].tolist())
+    poses, jac = [], []
+    for k, qk in enumerate(q.tolist()):
+        X, _, ok = fk.track(qk)
+        if not ok:
+            raise IdentifyError("q_meas", q[k], f"row {k}: no pose on the nominal geometry")
+        poses.append(X)
+        jac.append(kin.jacobian_analytic(geom, X, qk))
+    P = np.array(poses)
+    dX = -np.linalg.inv(np.array(jac)) * np.array([kin.joint_jacobian_diagonal(r) for r in q.tolist()])[:, None, :]
+    cf, sf, st = np.cos(P[:, 3]), np.sin(P[:, 3]), np.sin(P[:, 4])
+    ct = np.cos(P[:, 4])
+    Einv = np.zeros((len(q), 3, 3))  # [p q r] = E⁻¹ [φ̇ θ̇ ψ̇] (kinematics.body_rates)
+    Einv[:, 0, 0], Einv[:, 0, 2] = 1.0, -st
+    Einv[:, 1, 1], Einv[:, 1, 2] = cf, sf * ct
+    Einv[:, 2, 1], Einv[:, 2, 2] = -sf, cf * ct
+    L = Einv @ dX[:, 3:6, :]
+    R = [kin.rotation(*X[3:6]) for X in poses]
+    omega = np.array([[0.0] * 3] + [_rotation_rate(a, b) for a, b in zip(R[:-1], R[1:])])
+    v = np.gradient(q, DT, axis=0)
+    t = np.asarray(log.time, float) - log.time[0]
+    y = np.asarray(log.rate, float) @ np.asarray(align_matrix, float).T
+    return Run(q, v, omega, L, y, np.column_stack([np.ones_like(t), t - t.mean()]), {})
+
+
+def _rotation_rate(A, B) -> list[float]:
+    from gyroalign_components.platform.core import rotation_rate
+
+    return rotation_rate(A, B, DT)
+
+
+class IdentifyError(ValueError):
+    """Bad input to the identification: names the signal or term, its value and what is wrong."""
+
+    def __init__(self, name: str, value, reason: str):
+        self.name, self.value, self.reason = name, value, reason
+        super().__init__(f"{name}={value!r}: {reason}")
+
+
+def play(q: np.ndarray, v: np.ndarray, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """The play operator of width b on one encoder's values q (centred at q_0): q_B = clip(q_B, q − b/2, q + b/2),
+    v_B = v while dragged, 0 in the gap (transmission.py). Returns (q_B − q, v_B)."""
+    h, qb = 0.5 * b, float(q[0])
+    d, vb = np.zeros(len(q)), np.zeros(len(q))
+    for k, (qk, vk) in enumerate(zip(q.tolist(), v.tolist())):
+        if qb < qk - h:
+            qb, vb[k] = qk - h, vk
+        elif qb > qk + h:
+            qb, vb[k] = qk + h, vk
+        elif h == 0.0:
+            vb[k] = vk
+        d[k] = qb - qk
+    return d, vb
+
+
+def mode_filter(f: float, zeta: float):
+    """(b, a) of x_k = Φ x_k−1 + Γ u_k, output x's first element, for ẍ + 2ζωẋ + ω²x = −u at T (second_order)."""
+    (Phi,), (Gam,) = second_order(np.array([2.0 * math.pi * f]), np.array([zeta]), -np.ones(1), DT)
+    (a00, a01), (a10, a11) = Phi
+    b0, b1 = Gam
+    return np.array([b0, a01 * b1 - a11 * b0]), np.array([1.0, -(a00 + a11), a00 * a11 - a01 * a10])
+
+
+def _deflection(x: np.ndarray, f: float, zeta: float) -> np.ndarray:
+    """The deflection of a mode (f, ζ) driven by the accelerations x (n, ...) along axis 0; 0 if f is 0 (off)."""
+    if f == 0.0:
+        return np.zeros_like(x)
+    b, a = mode_filter(f, zeta)
+    return signal.lfilter(b, a, x, axis=0)
+
+
+def _rate(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """The step-mean body rate a small rotation θ (n, 3) of the plate adds: Δθ/T + ω × θ_k−1 (0 at k = 0)."""
+    d = np.zeros_like(theta)
+    d[1:] = (theta[1:] - theta[:-1]) / DT + np.cross(omega[1:], theta[:-1])
+    return d
+
+
+@dataclass
+class Mechanism:
+    """What the FK compensations and the filter need, per actuator (play b m, frequency f Hz, damping ζ) and
+    per plate mode (frequency, damping); a frequency or play of 0: that term off."""
+
+    play: np.ndarray  # (6,)
+    frequency: np.ndarray  # (6,)
+    damping: np.ndarray  # (6,)
+    mode_frequency: np.ndarray  # (3,)
+    mode_damping: np.ndarray  # (3,)
+
+    def vector(self) -> np.ndarray:
+        return np.concatenate([self.play, self.frequency, self.damping, self.mode_frequency, self.mode_damping])
+
+    @classmethod
+    def of(cls, x) -> Mechanism:
+        x = np.asarray(x, float)
+        return cls(x[0:6].copy(), x[6:12].copy(), x[12:18].copy(), x[18:21].copy(), x[21:24].copy())
+
+
+def joint_deflection(run: Run, j: int, b: float, f: float, zeta: float) -> np.ndarray:
+    """q_L − q_meas of actuator j (n,): the play's offset q_B − q plus the compliance e (cached per run)."""
+    key = (j, b, f, zeta)
+    if key not in run.cache:
+        if (j, b) not in run.cache:
+            run.cache[j, b] = play(run.q[:, j], run.v[:, j], b)
+        d, vb = run.cache[j, b]
+        acc = np.zeros(len(vb))
+        acc[1:] = np.diff(vb) / DT
+        run.cache[key] = d + _deflection(acc, f, zeta)
+    return run.cache[key]
+
+
+def rotation(run: Run, m: Mechanism, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(θ_T, Vη): the plate's rotation (n, 3) by the transmissions and by the plate's modes (module docstring)."""
+    dq = np.column_stack([joint_deflection(run, j, float(m.play[j]), float(m.frequency[j]), float(m.damping[j]))
+                          for j in range(6)])
+    theta_T = np.einsum("kij,kj->ki", run.L, dq)
+    w = run.omega + _rate(theta_T, run.omega)
+    a = _acceleration(w) @ V  # Vᵀα per row
+    eta = np.column_stack([_deflection(a[:, s], m.mode_frequency[s], m.mode_damping[s]) for s in range(3)])
+    return theta_T, eta @ V.T
+
+
+def _acceleration(w: np.ndarray) -> np.ndarray:
+    """α_k = (ω_k − ω_k−1)/T of the rates at the step ends, each the mean of the step means either side (n, 3)."""
+    w_end = w.copy()
+    w_end[:-1] = 0.5 * (w[:-1] + w[1:])
+    alpha = np.zeros_like(w_end)
+    alpha[1:] = np.diff(w_end, axis=0) / DT
+    return alpha
+
+
+def predicted(run: Run, m: Mechanism, V: np.ndarray) -> np.ndarray:
+    """The gyro's rate the model predicts (n, 3): the FK's body rate plus the mechanism's, through the gyro's
+    40 Hz analogue low pass (alignment.lowpassed), before bias and noise."""
+    theta_T, delta = rotation(run, m, V)
+    return lowpassed(run.omega + _rate(theta_T + delta, run.omega))
+
+
+def lowpassed(w: np.ndarray, bandwidth: float = alignment.BANDWIDTH) -> np.ndarray:
+    """alignment.lowpassed as a filter: y_k = φ y_k−1 + γ w_k, y_0 = w_0 (the gyro's first-order low pass)."""
+    Phi, Gam = analog.discretise(1, [bandwidth] * 3, [1.0] * 3, DT)
+    phi, gam = float(Phi[0, 0]), float(Gam[0, 0])
+    return signal.lfilter([gam], [1.0, -phi], w, axis=0, zi=phi * w[:1])[0]
+
+
+def residual(runs: list[Run], m: Mechanism, V: np.ndarray) -> np.ndarray:
+    """The gyro's rate less the model's, each run's bias and drift per axis projected out; flat (Σn·3,)."""
+    out = []
+    for run in runs:
+        r = run.y - predicted(run, m, V)
+        coef, *_ = np.linalg.lstsq(run.basis, r, rcond=None)
+        out.append((r - run.basis @ coef)[1:].ravel())
+    return np.concatenate(out)
+
+
+LOWER = Mechanism(np.zeros(6), np.full(6, 0.5), np.full(6, 0.002), np.full(3, 0.5), np.full(3, 0.002)).vector()
+UPPER = Mechanism(np.full(6, 5e-3), np.full(6, F_MAX), np.ones(6), np.full(3, F_MAX), np.ones(3)).vector()
+SCALE = Mechanism(np.full(6, 1e-5), np.full(6, 0.01), np.full(6, 1e-3), np.full(3, 0.01), np.full(3, 1e-3)).vector()
+TERMS = tuple([("play", j, [j]) for j in range(6)] + [("transmission", j, [6 + j, 12 + j]) for j in range(6)]
+              + [("mode", s, [18 + s, 21 + s]) for s in range(3)])  # (kind, index, positions in the vector)
+
+
+def cost(runs: list[Run], m: Mechanism, V: np.ndarray) -> float:
+    """Σ residual² (rad²/s²)."""
+    r = residual(runs, m, V)
+    return float(r @ r)
+
+
+def _best(runs: list[Run], V: np.ndarray, candidates) -> np.ndarray:
+    """The candidate mechanism vector of least cost."""
+    candidates = list(candidates)
+    return candidates[int(np.argmin([cost(runs, Mechanism.of(x), V) for x in candidates]))]
+
+
+def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
+    """The fit's start, from the design values: the transmissions' frequencies scaled together by the factor of
+    least cost over T_SCALES, the plate modes' over M_SCALES, the transmissions' again, the plays together over
+    B_SCALES (of the design's, or of B_REF if it has none), then each frequency alone over LOCAL. A lightly
+    damped mode fits only near its own frequency: a local fit needs a start within a few per cent."""
+    x = design.vector()
+    x[12:18] = np.maximum(x[12:18], ZETA0 * (x[12:18] == 0))
+    x[21:24] = np.maximum(x[21:24], ZETA0 * (x[21:24] == 0))
+    f_T = np.where(x[6:12] > 0, x[6:12], F_REF)
+    f_M = np.where(x[18:21] > 0, x[18:21], F_REF)
+    b = np.where(x[0:6] > 0, x[0:6], B_REF)
+
+    def scaled(x, sl, ref, scales):
+        for s in scales:
+            y = x.copy()
+            y[sl] = np.clip(ref * s, LOWER[sl], UPPER[sl])
+            yield y
+
+    x = _best(runs, V, scaled(x, slice(6, 12), f_T, T_SCALES))
+    x = _best(runs, V, scaled(x, slice(18, 21), f_M, M_SCALES))
+    x = _best(runs, V, scaled(x, slice(6, 12), x[6:12], LOCAL))
+    x = _best(runs, V, scaled(x, slice(0, 6), b, B_SCALES))
+    for i in list(range(6, 12)) + list(range(18, 21)):
+        x = _best(runs, V, scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
+    return x
+
+
+@dataclass
+class Fit:
+    """The identified mechanism, the standard error of each element (0 where switched off), the residual SD
+    (rad/s), the samples, and per term (kind, index) its support: the rise of the cost without it in residual
+    variances, and the RMS rotation of the plate it makes on the runs (rad)."""
+
+    mechanism: Mechanism
+    se: Mechanism
+    sigma: float
+    n: int
+    support: dict
+    size: dict
+
+    def on(self, kind: str, index: int) -> bool:
+        """Whether the term is kept (identified and supported by the data)."""
+        return self.support[kind, index] >= SUPPORT and self.size[kind, index] >= NEGLIGIBLE
+
+
+def refine(runs: list[Run], m: Mechanism, V: np.ndarray, active: np.ndarray) -> tuple[Mechanism, np.ndarray, float]:
+    """least_squares on the active elements of the mechanism from m: (mechanism, standard errors, σ)."""
+    x0 = m.vector()
+    idx = np.flatnonzero(active)
+
+    def res(z):
+        x = x0.copy()
+        x[idx] = z
+        return residual(runs, Mechanism.of(x), V)
+
+    sol = optimize.least_squares(res, np.clip(x0[idx], LOWER[idx], UPPER[idx]), bounds=(LOWER[idx], UPPER[idx]),
+                                 x_scale=SCALE[idx], diff_step=1e-4, xtol=1e-6, ftol=1e-8)
+    x = x0.copy()
+    x[idx] = sol.x
+    n = sol.fun.size
+    sigma2 = float(sol.fun @ sol.fun) / (n - idx.size)
+    se = np.zeros_like(x)
+    J = sol.jac
+    se[idx] = np.sqrt(np.diag(np.linalg.pinv(J.T @ J)) * sigma2)
+    return Mechanism.of(x), se, math.sqrt(sigma2)
+
+
+def _without(m: Mechanism, positions) -> Mechanism:
+    """m with one term off (its play or frequency 0)."""
+    x = m.vector()
+    x[positions[0]] = 0.0
+    return Mechanism.of(x)
+
+
+def term_support(runs: list[Run], m: Mechanism, V: np.ndarray, sigma: float) -> tuple[dict, dict]:
+    """Per term: (cost without it − cost with it)/σ², and the RMS of the plate rotation it makes (rad)."""
+    c0 = cost(runs, m, V)
+    rot = [sum(rotation(run, m, V)) for run in runs]
+    support, size = {}, {}
+    for kind, i, pos in TERMS:
+        off = _without(m, pos)
+        support[kind, i] = (cost(runs, off, V) - c0) / sigma**2
+        diff = np.concatenate([r - sum(rotation(run, off, V)) for r, run in zip(rot, runs)])
+        size[kind, i] = float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
+    return support, size
+
+
+def fit(runs: list[Run], V: np.ndarray, start: Mechanism) -> Fit:
+    """Scan, refine every term, drop the terms the data do not support (Fit.on), refine the rest."""
+    active = np.ones(24, bool)
+    m, se, sigma = refine(runs, Mechanism.of(scan(runs, start, V)), V, active)
+    support, size = term_support(runs, m, V, sigma)
+    f = Fit(m, Mechanism.of(se), sigma, sum(len(r.q) for r in runs), support, size)
+    off = [pos for kind, i, pos in TERMS if not f.on(kind, i)]
+    if off:
+        x = m.vector()
+        for pos in off:
+            x[pos[0]] = 0.0
+            active[pos] = False
+        m, se, sigma = refine(runs, Mechanism.of(x), V, active)
+        f = Fit(m, Mechanism.of(se), sigma, f.n, support, size)
+    for run in runs:
+        run.cache.clear()
+    return f
