@@ -22,8 +22,10 @@ deflection on the runs is below ``NEGLIGIBLE``.
 """
 from __future__ import annotations
 
+import csv
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import optimize, signal
@@ -33,7 +35,8 @@ from gyroalign_components.platform import kinematics as kin
 from gyroalign_components.platform.core import Platform
 from gyroalign_components.platform.servo import second_order
 
-from . import alignment, calibration, system
+from . import alignment, calibration, chain, experiments, result_csv, system
+from .scoring import RAD_TO_DEG
 
 DT = system.DT
 JOINTS = ("l1", "l2", "l3", "s1", "s2", "s3")
@@ -44,7 +47,7 @@ LOCAL = np.geomspace(0.9, 1.1, 9)  # one frequency alone about its start
 B_SCALES = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # the plays' common factor
 F_REF, B_REF = 5.0, 0.3e-3  # Hz, m: where a design value is 0 (none), the scan's reference
 ZETA0 = 0.05  # the damping ratio of a design without one
-F_MAX = 45.0  # Hz: below the 10 ms step's Nyquist frequency
+F_MIN, F_MAX = 0.5, 45.0  # Hz: the frequencies' range (the Platform's lowest; below the 10 ms step's Nyquist)
 SUPPORT = 25.0  # a term stays if dropping it raises the cost by more than this many residual variances
 NEGLIGIBLE = 2e-6  # rad: a term whose RMS rotation of the plate on the runs is below this is switched off
 
@@ -235,7 +238,7 @@ def residual(runs: list[Run], m: Mechanism, V: np.ndarray) -> np.ndarray:
     return np.concatenate(out)
 
 
-LOWER = Mechanism(np.zeros(6), np.full(6, 0.5), np.full(6, 0.002), np.full(3, 0.5), np.full(3, 0.002)).vector()
+LOWER = Mechanism(np.zeros(6), np.full(6, F_MIN), np.full(6, 0.002), np.full(3, F_MIN), np.full(3, 0.002)).vector()
 UPPER = Mechanism(np.full(6, 5e-3), np.full(6, F_MAX), np.ones(6), np.full(3, F_MAX), np.ones(3)).vector()
 SCALE = Mechanism(np.full(6, 1e-5), np.full(6, 0.01), np.full(6, 1e-3), np.full(3, 0.01), np.full(3, 1e-3)).vector()
 TERMS = tuple([("play", j, [j]) for j in range(6)] + [("transmission", j, [6 + j, 12 + j]) for j in range(6)]
@@ -256,8 +259,9 @@ def _best(runs: list[Run], V: np.ndarray, candidates) -> np.ndarray:
 
 def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
     """The fit's start, from the design values: the transmissions' frequencies scaled together by the factor of
-    least cost over T_SCALES, the plate modes' over M_SCALES, the transmissions' again, the plays together over
-    B_SCALES (of the design's, or of B_REF if it has none), then each frequency alone over LOCAL. A lightly
+    least cost over T_SCALES after the plays together over B_SCALES (of the design's, or of B_REF where it has
+    none), the plate modes' over M_SCALES, the plays again, the transmissions' together and then each frequency
+    alone over LOCAL. A lightly
     damped mode fits only near its own frequency: a local fit needs a start within a few per cent."""
     x = design.vector()
     x[12:18] = np.maximum(x[12:18], ZETA0 * (x[12:18] == 0))
@@ -272,10 +276,11 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
             y[sl] = np.clip(ref * s, LOWER[sl], UPPER[sl])
             yield y
 
+    x = _best(runs, V, scaled(x, slice(0, 6), b, B_SCALES))
     x = _best(runs, V, scaled(x, slice(6, 12), f_T, T_SCALES))
     x = _best(runs, V, scaled(x, slice(18, 21), f_M, M_SCALES))
-    x = _best(runs, V, scaled(x, slice(6, 12), x[6:12], LOCAL))
     x = _best(runs, V, scaled(x, slice(0, 6), b, B_SCALES))
+    x = _best(runs, V, scaled(x, slice(6, 12), x[6:12], LOCAL))
     for i in list(range(6, 12)) + list(range(18, 21)):
         x = _best(runs, V, scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
     return x
@@ -358,3 +363,241 @@ def fit(runs: list[Run], V: np.ndarray, start: Mechanism) -> Fit:
     for run in runs:
         run.cache.clear()
     return f
+
+
+# --- the runs a rig makes, its logs, and what the chain takes --------------------------------------------------
+
+RUNS = alignment.RUNS  # the §3.1 alignment sines (roll, pitch, yaw; 10°, 3 s), each with its 5 s rest first
+SEED = 3001  # gyro seed of the identification runs (run r: SEED + r·alignment.SEED_STRIDE)
+STOP_TIME = 30.0  # s per run: 5 s rest, 3 s start, 22 s of sine (17 reversals of every joint it moves)
+COLUMNS = ("time", *(f"q_meas[{i}]" for i in range(1, 7)), *(f"rate[{i}]" for i in range(1, 4)))
+UNITS = {"time": "s", **{c: "m" for c in COLUMNS[1:7]}, **{c: "rad/s" for c in COLUMNS[7:]}}
+COSIM = {"q_meas": "platform.q_meas", "rate": "compensator.rate_raw"}  # the co-simulation's names of the columns
+MIN_TIME = 10.0  # s: the shortest log
+MIN_REST = 1.0  # s: the rest at a log's start the gyro's noise is measured on
+MIN_MOTION = 5e-3  # m/s: the RMS joint speed over the logs below which its transmission is not excited
+BAND = 2.0  # Hz: the FK's ringing lies above (the shaping state's band), its quasi-static error below
+TUNED = Platform().p  # the platform experiments.BEST_KF was tuned on (the design values BEST_PLATFORM takes)
+
+
+def rig_logs(platform: dict | None = None, seed: int = SEED, stop_time: float = STOP_TIME,
+             platform_seed: int = 0) -> list[Log]:
+    """The alignment sines on the chain with the plant ``platform`` (Platform parameters: a variant), its FK
+    uncompensated, as a rig logs them: time, encoders, the gyro's rate (compensator.rate_raw)."""
+    logs = []
+    for r, (_, scenario) in enumerate(RUNS):
+        p = alignment.run_params(scenario)
+        p["gyro"] = {"seed": seed + r * alignment.SEED_STRIDE}
+        p["platform"] = {**(platform or {}), "seed": platform_seed}
+        logs.append(log_of(chain.run_chain(p, stop_time)))
+    return logs
+
+
+def log_of(rec: np.ndarray) -> Log:
+    """The rig's signals of a chain or co-simulation record."""
+    def vec(name, n):
+        return np.column_stack([rec[f"{name}[{i}]"] for i in range(1, n + 1)])
+    return Log(np.asarray(rec["time"], float), vec(COSIM["q_meas"], 6), vec(COSIM["rate"], 3))
+
+
+def write_log(log: Log, path) -> Path:
+    """The log as CSV: a header ``name [unit]`` (COLUMNS, UNITS), one row per 10 ms sample."""
+    rows = np.column_stack([log.time, log.q_meas, log.rate])
+    result = np.empty(len(rows), dtype=[(c, float) for c in COLUMNS])
+    for i, c in enumerate(COLUMNS):
+        result[c] = rows[:, i]
+    result_csv.write_csv(result, UNITS, path)
+    return Path(path)
+
+
+def read_log(path) -> Log:
+    """A rig's CSV log: columns time (s), q_meas[1..6] (m: the encoders, legs l1–l3 and sliders s1–s3) and
+    rate[1..3] (rad/s: the gyro's rate, volts → rate with its nominal null and scale factor), a header of names
+    with or without ``[unit]``; the co-simulation's names (platform.q_meas[i], compensator.rate_raw[i]) too.
+    Sampled every 10 ms. IdentifyError names a missing column, a wrong sample time, a bad value, a short log."""
+    path = Path(path)
+    if not path.is_file():
+        raise IdentifyError("log", str(path), "no such file")
+    with open(path, newline="") as f:
+        header = [h.split(" [")[0].strip() for h in next(csv.reader(f), [])]
+    aliases = {c: c for c in COLUMNS}
+    aliases.update({f"{COSIM[c.split('[')[0]]}[{c.split('[')[1]}": c for c in COLUMNS[1:]})
+    where = {aliases[h]: i for i, h in enumerate(header) if h in aliases}
+    missing = [c for c in COLUMNS if c not in where]
+    if missing:
+        raise IdentifyError(f"{path.name}: column {missing[0]}", header, f"missing; a log has {', '.join(COLUMNS)}")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=[where[c] for c in COLUMNS], ndmin=2)
+    except ValueError as e:
+        raise IdentifyError(f"{path.name}", str(path), f"not numbers: {e}") from None
+    bad = np.argwhere(~np.isfinite(data))
+    if len(bad):
+        k, c = bad[0]
+        raise IdentifyError(f"{path.name}: {COLUMNS[c]}", data[k, c], f"row {k + 1}: not finite")
+    log = Log(data[:, 0], data[:, 1:7], data[:, 7:10])
+    check_log(log, path.name)
+    return log
+
+
+def check_log(log: Log, name: str = "log") -> None:
+    """IdentifyError if the log is not sampled every 10 ms, is shorter than MIN_TIME or has no MIN_REST rest
+    at its start (the encoders constant: where the gyro's noise is measured)."""
+    t = np.asarray(log.time, float)
+    if len(t) < 2:
+        raise IdentifyError(f"{name}: time", len(t), "fewer than two samples")
+    steps = np.diff(t)
+    worst = int(np.argmax(np.abs(steps - DT)))
+    if abs(steps[worst] - DT) > 1e-6:
+        raise IdentifyError(f"{name}: time", float(steps[worst]), f"sample time at row {worst + 2}: must be {DT} s")
+    if t[-1] - t[0] < MIN_TIME:
+        raise IdentifyError(f"{name}: time", float(t[-1] - t[0]), f"the log is too short: needs >= {MIN_TIME} s")
+    if rest_samples(log) * DT < MIN_REST:
+        raise IdentifyError(f"{name}: q_meas", rest_samples(log) * DT,
+                            f"s of rest at the start: the gyro's noise needs >= {MIN_REST} s with the encoders still")
+
+
+def rest_samples(log: Log) -> int:
+    """The samples at the log's start before any encoder moves."""
+    moved = np.any(log.q_meas != log.q_meas[0], axis=1)
+    return int(np.argmax(moved)) if moved.any() else len(moved)
+
+
+def noise_density(logs: list[Log], align_matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The gyro's angle random walk N per axis (rad/√s) and its standard error, from the rests at the logs'
+    starts: the sample variance of the rate about each rest's mean is N²/T·(1 − φ)/(1 + φ) behind the
+    gyro's first-order low pass (y_k = φ y_k−1 + γ w_k, white w)."""
+    Phi, _ = analog.discretise(1, [alignment.BANDWIDTH] * 3, [1.0] * 3, DT)
+    phi = float(Phi[0, 0])
+    rests = [(np.asarray(g.rate) @ np.asarray(align_matrix).T)[:rest_samples(g)] for g in logs]
+    dev = np.vstack([r - r.mean(axis=0) for r in rests])
+    dof = len(dev) - len(rests)
+    N = np.sqrt((dev**2).sum(axis=0) / dof * DT * (1.0 + phi) / (1.0 - phi))
+    return N, N / math.sqrt(2.0 * dof)
+
+
+def ringing(runs: list[Run], m: Mechanism, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The FK's ringing the mechanism m makes on the runs, per axis: the SD (rad) of the plate's rotation above
+    BAND, and its mean frequency (Hz, power-weighted), from its periodogram."""
+    power, weighted = np.zeros(3), np.zeros(3)
+    for run in runs:
+        theta = sum(rotation(run, m, V))
+        spec = np.abs(np.fft.rfft(theta - theta.mean(axis=0), axis=0))**2
+        f = np.fft.rfftfreq(len(theta), DT)
+        band = f > BAND
+        power += spec[band].sum(axis=0) * 2.0 / len(theta)**2
+        weighted += (f[band, None] * spec[band]).sum(axis=0) * 2.0 / len(theta)**2
+    return np.sqrt(power / len(runs)), np.divide(weighted, power, out=np.zeros(3), where=power > 0)
+
+
+@dataclass
+class Identification:
+    """What ``identify`` found: the fit, the gyro's angle random walk (rad/√s) and its SE, and the FK's ringing
+    (SD rad, mean frequency Hz per axis) of the identified mechanism and of the one experiments.BEST_KF was
+    tuned on, on the same runs."""
+
+    fit: Fit
+    arw: np.ndarray
+    arw_se: np.ndarray
+    ringing: tuple
+    tuned_ringing: tuple
+
+    def platform(self) -> dict:
+        """The FK compensations: fk_backlash (m), fk_compliance (Hz), fk_mode (Hz) of the terms kept, 0 (off)
+        for the others."""
+        m, f = self.fit.mechanism, self.fit
+        return {"fk_backlash": [float(m.play[j]) if f.on("play", j) else 0.0 for j in range(6)],
+                "fk_compliance": [float(m.frequency[j]) if f.on("transmission", j) else 0.0 for j in range(6)],
+                "fk_mode": [float(m.mode_frequency[s]) if f.on("mode", s) else 0.0 for s in range(3)]}
+
+    def fuzzy_ekf(self) -> dict:
+        """experiments.BEST_KF fitted to the identified mechanism: the gyro's ARW measured; the shaping state's
+        SD scaled by the ringing's SD against the tuned platform's on the same runs and its frequency by the
+        ringing's mean frequency against the tuned one's (per axis; no ringing: no state); the ringing lines
+        at slider s1's identified frequency and damping (none if that transmission is off)."""
+        kf = experiments.BEST_KF
+        (sd, fm), (sd0, fm0) = self.ringing, self.tuned_ringing
+        level = np.divide(sd, sd0, out=np.zeros(3), where=sd0 > 0)
+        freq = np.clip(np.divide(fm, fm0, out=np.zeros(3), where=fm0 > 0) * kf["fk_colour_frequency"],
+                       F_MIN, F_MAX)
+        shaped = sd > NEGLIGIBLE
+        j, m = experiments.SLIDER, self.fit.mechanism
+        line = self.fit.on("transmission", j)
+        gains = experiments.ring_gains(kf) if line else [0.0] * 3
+        lines = experiments.ring_lines(gains)
+        if line:
+            lines["fk_ring_frequency"] = [[float(m.frequency[j]) if g > 0 else 0.0 for g in row]
+                                          for row in lines["fk_ring_frequency"]]
+            lines["fk_ring_damping"] = [[float(m.damping[j])] * 3] * 3
+        return {**kf, "arw": self.arw.tolist(),
+                "fk_colour": np.where(shaped, np.asarray(kf["fk_colour"]) * level, 0.0).tolist(),
+                "fk_colour_frequency": np.where(shaped, freq, 0.0).tolist(), **lines}
+
+    def parameters(self) -> dict:
+        """{platform: the FK compensations, fuzzy_ekf: the bias filter}: what the best chain takes."""
+        return {"platform": self.platform(), "fuzzy_ekf": self.fuzzy_ekf()}
+
+    def report(self) -> str:
+        """Each term's value ± SE, its support and size, kept or off; the ARW; the ringing."""
+        m, se, f = self.fit.mechanism, self.fit.se, self.fit
+        lines = [f"residual SD {f.sigma * RAD_TO_DEG:.4f} °/s over {f.n} samples"]
+        for j, name in enumerate(JOINTS):
+            lines.append(f"{name}: play {m.play[j] * 1e3:.4f} ± {se.play[j] * 1e3:.4f} mm "
+                         f"({_state(f, 'play', j)}); transmission {m.frequency[j]:.3f} ± {se.frequency[j]:.3f} Hz, "
+                         f"ζ {m.damping[j]:.4f} ± {se.damping[j]:.4f} ({_state(f, 'transmission', j)})")
+        for s, name in enumerate(MODES):
+            lines.append(f"plate mode {name}: {m.mode_frequency[s]:.3f} ± {se.mode_frequency[s]:.3f} Hz, "
+                         f"ζ {m.mode_damping[s]:.4f} ± {se.mode_damping[s]:.4f} ({_state(f, 'mode', s)})")
+        lines.append("gyro ARW: " + ", ".join(f"{a * RAD_TO_DEG:.4f} ± {e * RAD_TO_DEG:.4f}"
+                                              for a, e in zip(self.arw, self.arw_se)) + " °/√s")
+        (sd, fm), (sd0, fm0) = self.ringing, self.tuned_ringing
+        lines.append("FK ringing above 2 Hz (roll, pitch, yaw): " + ", ".join(
+            f"{a * RAD_TO_DEG:.4f}° at {b:.2f} Hz" for a, b in zip(sd, fm)) + "; the tuned platform's: " + ", ".join(
+            f"{a * RAD_TO_DEG:.4f}° at {b:.2f} Hz" for a, b in zip(sd0, fm0)))
+        return "\n".join(lines)
+
+
+def _state(f: Fit, kind: str, i: int) -> str:
+    return (f"{'kept' if f.on(kind, i) else 'off'}: support {f.support[kind, i]:.3g} residual variances, "
+            f"rotation {f.size[kind, i] * RAD_TO_DEG:.2g}° RMS")
+
+
+def design_mechanism(design: dict | None = None) -> Mechanism:
+    """The Platform's mechanism parameters (its defaults, with ``design`` on top)."""
+    p = Platform(**(design or {})).p
+    return Mechanism(p["backlash"], p["transmission_frequency"], p["transmission_damping"], p["mode_frequency"],
+                     p["mode_damping"])
+
+
+def check_excitation(runs: list[Run]) -> None:
+    """IdentifyError naming the first joint whose RMS speed over the runs is below MIN_MOTION: its play and
+    transmission cannot be identified (the yaw sine moves the sliders, the roll and pitch sines the legs)."""
+    speed = np.sqrt(np.mean(np.vstack([r.v for r in runs])**2, axis=0))
+    for j in np.flatnonzero(speed < MIN_MOTION):
+        raise IdentifyError(f"excitation of {JOINTS[j]}", float(speed[j]),
+                            f"m/s RMS: too little motion for its play and transmission (>= {MIN_MOTION} m/s); "
+                            "add a run that moves it (the yaw sine moves the sliders)")
+
+
+def identify(logs: list[Log], design: dict | None = None, align_matrix=None) -> Identification:
+    """Identify the mechanism from the logs (module docstring): ``design`` the Platform parameters of the
+    machine's nominal geometry, mode axes and design values (the fit's start; defaults: the Platform's),
+    ``align_matrix`` the gyro's K̂⁻¹ (default: calibration.FULL, ``gyroalign align``)."""
+    A = calibration.read(calibration.FULL)["compensator"]["align_matrix"] if align_matrix is None else align_matrix
+    for i, log in enumerate(logs):
+        check_log(log, f"log {i + 1}")
+    runs = [prepare(log, A, design) for log in logs]
+    check_excitation(runs)
+    V = np.array(Platform(**(design or {})).mode_axes).reshape(3, 3)
+    f = fit(runs, V, design_mechanism(design))
+    arw, arw_se = noise_density(logs, A)
+    out = Identification(f, arw, arw_se, ringing(runs, f.mechanism, V), ringing(runs, design_mechanism(), V))
+    for run in runs:
+        run.cache.clear()
+    return out
+
+
+def write(ident: Identification, path) -> Path:
+    """The identified parameters as one .ssv (calibration.write) that the best chain takes
+    (``gyroalign simulate best_pitch_sin --ssv PATH``)."""
+    return calibration.write(Path(path), ident.parameters(),
+                             f"identified from encoders and gyro (gyroalign identify, {ident.fit.n} samples)")
