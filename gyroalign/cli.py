@@ -306,8 +306,47 @@ def cmd_docs(sub) -> None:
     p.set_defaults(func=run)
 
 
+def cmd_identify(sub) -> None:
+    """identify: the mechanism from encoders and gyro (gyroalign/identify.py), written as the best chain's .ssv."""
+    from . import identify
+
+    p = sub.add_parser("identify", help="identify the platform's play, transmissions and plate modes and the gyro's "
+                       "noise from encoder and gyro logs (or the alignment sines on the chain); write an .ssv")
+    p.add_argument("logs", nargs="*", type=Path, help="rig logs (CSV: time, q_meas[1..6], rate[1..3]); none: run "
+                   "the roll, pitch and yaw sines on the chain")
+    p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE",
+                   help="without logs: a Platform parameter of the simulated plant, a Python literal (repeatable; "
+                   "e.g. transmission_frequency=[3.2,3.68,4.24,2.4,2.8,3.28])")
+    p.add_argument("--seed", type=int, default=identify.SEED, help="without logs: gyro seed (default: %(default)s)")
+    p.add_argument("--stop-time", type=float, default=identify.STOP_TIME, help="without logs: s per run")
+    p.add_argument("--write-logs", type=Path, metavar="DIR", help="without logs: also write the runs' CSV logs here")
+    p.add_argument("--output", "-o", type=Path, default=Path("identified.ssv"), help="the .ssv (default: %(default)s)")
+
+    def run(args) -> int:
+        import ast
+
+        try:
+            if args.logs:
+                logs = [identify.read_log(f) for f in args.logs]
+            else:
+                plant = {k: ast.literal_eval(v) for k, v in (t.split("=", 1) for t in args.plant)}
+                logs = identify.rig_logs(plant, args.seed, args.stop_time)
+                for (name, _), log in zip(identify.RUNS, logs) if args.write_logs else ():
+                    args.write_logs.mkdir(parents=True, exist_ok=True)
+                    print(identify.write_log(log, args.write_logs / f"{name}.csv"))
+            ident = identify.identify(logs)
+        except identify.IdentifyError as e:
+            print(f"gyroalign identify: {e}", file=sys.stderr)
+            return 2
+        print(ident.report())
+        print(identify.write(ident, args.output))
+        return 0
+
+    p.set_defaults(func=run)
+
+
 COMMANDS = [cmd_build, cmd_docs, cmd_validate, cmd_simulate, cmd_sweep, cmd_figures, cmd_main, cmd_calibrate,
-            cmd_align, cmd_faults]
+            cmd_align, cmd_faults, cmd_identify]
 
 
 def main(argv=None) -> int:

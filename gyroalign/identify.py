@@ -48,7 +48,8 @@ B_SCALES = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # the
 F_REF, B_REF = 5.0, 0.3e-3  # Hz, m: where a design value is 0 (none), the scan's reference
 ZETA0 = 0.05  # the damping ratio of a design without one
 F_MIN, F_MAX = 0.5, 45.0  # Hz: the frequencies' range (the Platform's lowest; below the 10 ms step's Nyquist)
-SUPPORT = 25.0  # a term stays if dropping it raises the cost by more than this many residual variances
+SUPPORT = 100.0  # a term stays if dropping it raises the cost by more than this many residual variances (the
+# residual is not white, the model not exact: the formal errors are several times too small, so not 25, 5 SE)
 NEGLIGIBLE = 2e-6  # rad: a term whose RMS rotation of the plate on the runs is below this is switched off
 
 
@@ -257,33 +258,45 @@ def _best(runs: list[Run], V: np.ndarray, candidates) -> np.ndarray:
     return candidates[int(np.argmin([cost(runs, Mechanism.of(x), V) for x in candidates]))]
 
 
+def _scaled(x: np.ndarray, idx, ref: np.ndarray, scales):
+    """x with the elements idx set to ref × each of the scales in turn (within the bounds)."""
+    for s in scales:
+        y = x.copy()
+        y[idx] = np.clip(ref * s, LOWER[idx], UPPER[idx])
+        yield y
+
+
+PLAYS, TRANSMISSIONS, PLATE = slice(0, 6), slice(6, 12), slice(18, 21)
+ORDERS = (("plays", "transmissions", "modes", "plays"),  # the scans' orders, each tried (scan)
+          ("transmissions", "modes", "plays", "transmissions"),
+          ("plays+", "both", "transmissions", "modes", "transmissions", "modes", "plays"))
+
+
 def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
-    """The fit's start, from the design values: the transmissions' frequencies scaled together by the factor of
-    least cost over T_SCALES after the plays together over B_SCALES (of the design's, or of B_REF where it has
-    none), the plate modes' over M_SCALES, the plays again, the transmissions' together and then each frequency
-    alone over LOCAL. A lightly
-    damped mode fits only near its own frequency: a local fit needs a start within a few per cent."""
-    x = design.vector()
-    x[12:18] = np.maximum(x[12:18], ZETA0 * (x[12:18] == 0))
-    x[21:24] = np.maximum(x[21:24], ZETA0 * (x[21:24] == 0))
-    f_T = np.where(x[6:12] > 0, x[6:12], F_REF)
-    f_M = np.where(x[18:21] > 0, x[18:21], F_REF)
-    b = np.where(x[0:6] > 0, x[0:6], B_REF)
-
-    def scaled(x, sl, ref, scales):
-        for s in scales:
-            y = x.copy()
-            y[sl] = np.clip(ref * s, LOWER[sl], UPPER[sl])
-            yield y
-
-    x = _best(runs, V, scaled(x, slice(0, 6), b, B_SCALES))
-    x = _best(runs, V, scaled(x, slice(6, 12), f_T, T_SCALES))
-    x = _best(runs, V, scaled(x, slice(18, 21), f_M, M_SCALES))
-    x = _best(runs, V, scaled(x, slice(0, 6), b, B_SCALES))
-    x = _best(runs, V, scaled(x, slice(6, 12), x[6:12], LOCAL))
-    for i in list(range(6, 12)) + list(range(18, 21)):
-        x = _best(runs, V, scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
-    return x
+    """The fit's start, from the design values, by scans of common factors: the plays' over B_SCALES (of the
+    design's, or B_REF where it has none; ``plays+`` from 0.5 on, since without play nothing rings, which fits
+    wrong frequencies best), the transmissions' frequencies' over T_SCALES, the plate modes' over M_SCALES,
+    ``both`` together over T_SCALES, in each of the ORDERS; then each frequency alone over LOCAL. The start of
+    least cost of the orders. A lightly damped mode fits only near its own frequency: a local fit needs a start
+    within a few per cent, and which scan comes first decides where the others land."""
+    x0 = design.vector()
+    x0[12:18] = np.maximum(x0[12:18], ZETA0 * (x0[12:18] == 0))
+    x0[21:24] = np.maximum(x0[21:24], ZETA0 * (x0[21:24] == 0))
+    f_T = np.where(x0[TRANSMISSIONS] > 0, x0[TRANSMISSIONS], F_REF)
+    f_M = np.where(x0[PLATE] > 0, x0[PLATE], F_REF)
+    b = np.where(x0[PLAYS] > 0, x0[PLAYS], B_REF)
+    steps = {"plays": (PLAYS, b, B_SCALES), "plays+": (PLAYS, b, B_SCALES[B_SCALES >= 0.5]),
+             "transmissions": (TRANSMISSIONS, f_T, T_SCALES), "modes": (PLATE, f_M, M_SCALES),
+             "both": (np.r_[6:12, 18:21], np.concatenate([f_T, f_M]), T_SCALES)}
+    starts = []
+    for order in ORDERS:
+        x = x0.copy()
+        for step in order:
+            x = _best(runs, V, _scaled(x, *steps[step]))
+        for i in list(range(6, 12)) + list(range(18, 21)):
+            x = _best(runs, V, _scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
+        starts.append(x)
+    return _best(runs, V, starts)
 
 
 @dataclass
@@ -377,6 +390,8 @@ MIN_TIME = 10.0  # s: the shortest log
 MIN_REST = 1.0  # s: the rest at a log's start the gyro's noise is measured on
 MIN_MOTION = 5e-3  # m/s: the RMS joint speed over the logs below which its transmission is not excited
 BAND = 2.0  # Hz: the FK's ringing lies above (the shaping state's band), its quasi-static error below
+CONVERGED = 1.3  # a fit whose residual SD exceeds the gyro's noise at rest by more than this found no model
+PHI = float(analog.discretise(1, [alignment.BANDWIDTH] * 3, [1.0] * 3, DT)[0][0, 0])  # the gyro's low pass's pole
 TUNED = Platform().p  # the platform experiments.BEST_KF was tuned on (the design values BEST_PLATFORM takes)
 
 
@@ -433,7 +448,7 @@ def read_log(path) -> Log:
     bad = np.argwhere(~np.isfinite(data))
     if len(bad):
         k, c = bad[0]
-        raise IdentifyError(f"{path.name}: {COLUMNS[c]}", data[k, c], f"row {k + 1}: not finite")
+        raise IdentifyError(f"{path.name}: {COLUMNS[c]}", float(data[k, c]), f"row {k + 1}: not finite")
     log = Log(data[:, 0], data[:, 1:7], data[:, 7:10])
     check_log(log, path.name)
     return log
@@ -466,8 +481,7 @@ def noise_density(logs: list[Log], align_matrix: np.ndarray) -> tuple[np.ndarray
     """The gyro's angle random walk N per axis (rad/√s) and its standard error, from the rests at the logs'
     starts: the sample variance of the rate about each rest's mean is N²/T·(1 − φ)/(1 + φ) behind the
     gyro's first-order low pass (y_k = φ y_k−1 + γ w_k, white w)."""
-    Phi, _ = analog.discretise(1, [alignment.BANDWIDTH] * 3, [1.0] * 3, DT)
-    phi = float(Phi[0, 0])
+    phi = PHI
     rests = [(np.asarray(g.rate) @ np.asarray(align_matrix).T)[:rest_samples(g)] for g in logs]
     dev = np.vstack([r - r.mean(axis=0) for r in rests])
     dof = len(dev) - len(rests)
@@ -590,6 +604,11 @@ def identify(logs: list[Log], design: dict | None = None, align_matrix=None) -> 
     V = np.array(Platform(**(design or {})).mode_axes).reshape(3, 3)
     f = fit(runs, V, design_mechanism(design))
     arw, arw_se = noise_density(logs, A)
+    noise = float(np.sqrt(np.mean(arw**2) / DT * (1.0 - PHI) / (1.0 + PHI)))  # the gyro's per-sample SD
+    if f.sigma > CONVERGED * noise:
+        raise IdentifyError("fit", f.sigma, f"rad/s residual SD, {f.sigma / noise:.2f} times the gyro's noise at rest "
+                            f"(> {CONVERGED}): the fit found no model of these logs; give design values closer to "
+                            "the machine's (identify(design=...))")
     out = Identification(f, arw, arw_se, ringing(runs, f.mechanism, V), ringing(runs, design_mechanism(), V))
     for run in runs:
         run.cache.clear()

@@ -1,0 +1,169 @@
+"""gyroalign identify: the mechanism from encoders and gyro (gyroalign/identify.py), on the chain's short runs."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gyroalign import alignment, calibration, chain, experiments, identify
+from gyroalign_components.platform.core import BACKLASH, TRANSMISSION_FREQUENCY
+
+ALIGN = calibration.read(calibration.FULL)["compensator"]["align_matrix"]
+SLOW = {"transmission_frequency": [0.8 * f for f in TRANSMISSION_FREQUENCY]}  # transmissions x 0.8
+STIFF = {"backlash": [2e-5] * 6, "transmission_frequency": [30.0, 32.0, 34.0, 36.0, 38.0, 40.0],
+         "mode_frequency": [25.0, 20.0, 30.0]}  # benchmarks/platform_fk.py's stiffer machine
+
+
+def plant(over: dict) -> identify.Mechanism:
+    return identify.design_mechanism(over)
+
+
+@pytest.fixture(scope="module")
+def nominal_logs():
+    return identify.rig_logs()
+
+
+@pytest.fixture(scope="module")
+def nominal(nominal_logs):
+    return identify.identify(nominal_logs)
+
+
+def test_lowpassed_is_the_alignments():
+    w = np.random.default_rng(1).normal(size=(200, 3))
+    assert np.abs(identify.lowpassed(w) - alignment.lowpassed(w, alignment.BANDWIDTH)).max() < 1e-14
+
+
+def test_model_with_the_plants_values_gives_its_rate():
+    """With the plant's own play, transmissions and modes, the model turns the encoders into the plate's true
+    body rate: what is left is < 8 % of what the encoders' FK misses (pitch sine, 20 s)."""
+    p = alignment.run_params("pitch_sin")
+    p["platform"] = {"seed": 3}
+    r = chain.run_chain(p, 20.0)
+    run = identify.prepare(identify.log_of(r), ALIGN)
+    V = np.array(identify.Platform().mode_axes).reshape(3, 3)
+    theta_T, delta = identify.rotation(run, plant({}), V)
+    true = np.column_stack([r[f"platform.rate_true[{i}]"] for i in (1, 2, 3)])
+    k0 = 800  # from the motion's start
+    missed = np.sqrt(np.mean((true - run.omega)[k0:] ** 2, axis=0))
+    left = np.sqrt(np.mean((true - run.omega - identify._rate(theta_T + delta, run.omega))[k0:] ** 2, axis=0))
+    print(f"\nFK misses {missed} rad/s, the model leaves {left}")
+    assert np.all(left < 0.08 * missed)
+
+
+WEAK = {("mode", 2)}  # the 12 Hz plate mode about the turned yaw axis: the alignment sines barely excite it
+
+
+def check_identified(ident: identify.Identification, truth: identify.Mechanism) -> None:
+    """Frequencies within 5 %, plays within 20 % of the plant's, every term kept but the weakly excited ones."""
+    m, f = ident.fit.mechanism, ident.fit
+    print("\n" + ident.report())
+    assert {(kind, i) for kind, i, _ in identify.TERMS if not f.on(kind, i)} <= WEAK
+    assert np.all(np.abs(m.frequency / truth.frequency - 1.0) < 0.05)
+    kept = [f.on("mode", s) for s in range(3)]
+    assert np.all(np.abs(m.mode_frequency / truth.mode_frequency - 1.0)[kept] < 0.05)
+    assert np.all(np.abs(m.play / truth.play - 1.0) < 0.2)
+
+
+def test_nominal_platform(nominal):
+    check_identified(nominal, plant({}))
+    # the ARW from the runs' rests within 10 % of the gyro's 0.05 °/√s
+    assert np.all(np.abs(nominal.arw * alignment.RAD_TO_DEG / 0.05 - 1.0) < 0.1)
+    # on the platform it was tuned on, the bias filter comes back as BEST_KF's shaping within 10 %
+    kf = nominal.fuzzy_ekf()
+    for name in ("fk_colour", "fk_colour_frequency"):
+        assert np.allclose(kf[name], experiments.BEST_KF[name], rtol=0.1), name
+
+
+def test_slow_transmissions():
+    ident = identify.identify(identify.rig_logs(SLOW, seed=4001))
+    check_identified(ident, plant(SLOW))
+    assert np.allclose(ident.platform()["fk_compliance"], SLOW["transmission_frequency"], rtol=0.05)
+
+
+def test_stiff_platform_terms_off():
+    """30–40 Hz transmissions with 0.02 mm play, 20–30 Hz modes: what the data support of the play and the
+    transmissions is switched off, so the FK is (almost) the raw encoders'."""
+    ident = identify.identify(identify.rig_logs(STIFF, seed=5001))
+    print("\n" + ident.report())
+    fk = ident.platform()
+    assert max(fk["fk_backlash"]) < 0.1 * BACKLASH[0]
+    assert all(f == 0.0 or f > 20.0 for f in fk["fk_compliance"] + fk["fk_mode"])
+
+
+def test_log_round_trip_and_cli(nominal_logs, nominal, tmp_path):
+    """Logs written as CSV read back bit for bit; ``gyroalign identify LOGS`` writes the .ssv the API gives,
+    and the best chain takes it."""
+    paths = [identify.write_log(log, tmp_path / f"{name}.csv") for (name, _), log in zip(identify.RUNS, nominal_logs)]
+    for path, log in zip(paths, nominal_logs):
+        back = identify.read_log(path)
+        for a in ("time", "q_meas", "rate"):
+            assert np.array_equal(getattr(back, a), getattr(log, a)), a
+    out = tmp_path / "identified.ssv"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
+    res = subprocess.run([sys.executable, "-m", "gyroalign", "identify", *map(str, paths), "-o", str(out)],
+                         capture_output=True, text=True, env=env)
+    assert res.returncode == 0, res.stderr
+    got = calibration.read(out)
+    assert np.allclose(got["platform"]["fk_compliance"], nominal.platform()["fk_compliance"], rtol=1e-12)
+    assert np.allclose(got["fuzzy_ekf"]["fk_colour"], nominal.fuzzy_ekf()["fk_colour"], rtol=1e-12)
+    params = experiments.with_seeds("best_pitch_sin", (1, 0), got)
+    r = chain.run_chain(params, 6.0)
+    assert np.isfinite(r["fuzzy_ekf.att_est[2]"]).all()
+
+
+def test_cosimulation_names_are_read(nominal_logs, tmp_path):
+    """A co-simulation CSV (platform.q_meas[i], compensator.rate_raw[i], other columns beside) is a log."""
+    log = nominal_logs[0]
+    names = ["time", "platform.att_true[1]", *(f"platform.q_meas[{i}]" for i in range(1, 7)),
+             *(f"compensator.rate_raw[{i}]" for i in range(1, 4))]
+    rows = np.column_stack([log.time, np.zeros(len(log.time)), log.q_meas, log.rate])
+    path = tmp_path / "cosim.csv"
+    np.savetxt(path, rows, delimiter=",", header=",".join(f"{n} [x]" for n in names), comments="")
+    back = identify.read_log(path)
+    assert np.array_equal(back.q_meas, log.q_meas) and np.array_equal(back.rate, log.rate)
+
+
+def write_rows(path, log, columns=identify.COLUMNS):
+    data = {"time": log.time[:, None], "q_meas": log.q_meas, "rate": log.rate}
+    rows = np.column_stack([data[c.split("[")[0]][:, int(c[-2]) - 1] if "[" in c else data[c][:, 0]
+                            for c in columns])
+    np.savetxt(path, rows, delimiter=",", header=",".join(columns), comments="")
+    return path
+
+
+@pytest.mark.parametrize("case, match", [
+    ("missing", r"column rate\[2\].*missing"),
+    ("sample_time", r"time=0\.02.*sample time.*must be 0\.01 s"),
+    ("short", r"time=.*too short.*10\.0 s"),
+    ("no_rest", r"q_meas=0\.0.*rest at the start"),
+    ("not_finite", r"q_meas\[4\]=nan.*row 11: not finite"),
+])
+def test_bad_log(nominal_logs, tmp_path, case, match):
+    log = nominal_logs[1]
+    columns = identify.COLUMNS
+    if case == "missing":
+        columns = [c for c in columns if c != "rate[2]"]
+    elif case == "sample_time":
+        log = identify.Log(log.time[::2], log.q_meas[::2], log.rate[::2])  # every other sample: 20 ms
+    elif case == "short":
+        log = identify.Log(log.time[:900], log.q_meas[:900], log.rate[:900])
+    elif case == "no_rest":
+        log = identify.Log(log.time[:-600], log.q_meas[600:], log.rate[600:])
+    elif case == "not_finite":
+        q = log.q_meas.copy()
+        q[10, 3] = np.nan
+        log = identify.Log(log.time, q, log.rate)
+    path = write_rows(tmp_path / f"{case}.csv", log, columns)
+    with pytest.raises(identify.IdentifyError, match=match):
+        identify.read_log(path)
+
+
+def test_too_little_excitation(nominal_logs):
+    """The pitch sine alone barely moves the sliders: their transmissions cannot be identified, and the error
+    names the first of them."""
+    with pytest.raises(identify.IdentifyError, match=r"excitation of s1=.*too little motion"):
+        identify.identify([nominal_logs[1]])
+
