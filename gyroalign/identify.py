@@ -43,10 +43,10 @@ JOINTS = ("l1", "l2", "l3", "s1", "s2", "s3")
 MODES = ("roll", "pitch", "yaw")
 T_SCALES = np.geomspace(0.4, 12.0, 116)  # the transmissions' frequencies' common factor: 3 % steps
 M_SCALES = np.geomspace(0.4, 6.0, 92)  # the plate modes'
-LOCAL = np.geomspace(0.9, 1.1, 9)  # one frequency alone about its start
+LOCAL = np.geomspace(0.9, 1.1, 15)  # one frequency alone about its start: 1.4 % steps
 B_SCALES = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # the plays' common factor
 F_REF, B_REF = 5.0, 0.3e-3  # Hz, m: where a design value is 0 (none), the scan's reference
-ZETA0 = 0.05  # the damping ratio of a design without one
+ZETA_SCAN = 0.05  # every damping ratio while scanning: a wider resonance, a wider basin (the fit refines it)
 F_MIN, F_MAX = 0.5, 45.0  # Hz: the frequencies' range (the Platform's lowest; below the 10 ms step's Nyquist)
 SUPPORT = 100.0  # a term stays if dropping it raises the cost by more than this many residual variances (the
 # residual is not white, the model not exact: the formal errors are several times too small, so not 25, 5 SE)
@@ -272,16 +272,15 @@ ORDERS = (("plays", "transmissions", "modes", "plays"),  # the scans' orders, ea
           ("plays+", "both", "transmissions", "modes", "transmissions", "modes", "plays"))
 
 
-def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
-    """The fit's start, from the design values, by scans of common factors: the plays' over B_SCALES (of the
+def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> list[np.ndarray]:
+    """The fit's starts, from the design values, by scans of common factors: the plays' over B_SCALES (of the
     design's, or B_REF where it has none; ``plays+`` from 0.5 on, since without play nothing rings, which fits
     wrong frequencies best), the transmissions' frequencies' over T_SCALES, the plate modes' over M_SCALES,
-    ``both`` together over T_SCALES, in each of the ORDERS; then each frequency alone over LOCAL. The start of
-    least cost of the orders. A lightly damped mode fits only near its own frequency: a local fit needs a start
-    within a few per cent, and which scan comes first decides where the others land."""
+    ``both`` together over T_SCALES, in each of the ORDERS; then each frequency alone over LOCAL; every damping
+    ZETA_SCAN. One start per order, least cost first. A lightly damped mode fits only near its own frequency:
+    a local fit needs a start within a few per cent, and which scan comes first decides where the others land."""
     x0 = design.vector()
-    x0[12:18] = np.maximum(x0[12:18], ZETA0 * (x0[12:18] == 0))
-    x0[21:24] = np.maximum(x0[21:24], ZETA0 * (x0[21:24] == 0))
+    x0[12:18] = x0[21:24] = ZETA_SCAN
     f_T = np.where(x0[TRANSMISSIONS] > 0, x0[TRANSMISSIONS], F_REF)
     f_M = np.where(x0[PLATE] > 0, x0[PLATE], F_REF)
     b = np.where(x0[PLAYS] > 0, x0[PLAYS], B_REF)
@@ -296,7 +295,7 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> np.ndarray:
         for i in list(range(6, 12)) + list(range(18, 21)):
             x = _best(runs, V, _scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
         starts.append(x)
-    return _best(runs, V, starts)
+    return sorted(starts, key=lambda x: cost(runs, Mechanism.of(x), V))
 
 
 @dataclass
@@ -359,10 +358,19 @@ def term_support(runs: list[Run], m: Mechanism, V: np.ndarray, sigma: float) -> 
     return support, size
 
 
-def fit(runs: list[Run], V: np.ndarray, start: Mechanism) -> Fit:
-    """Scan, refine every term, drop the terms the data do not support (Fit.on), refine the rest."""
+def fit(runs: list[Run], V: np.ndarray, start: Mechanism, noise: float) -> Fit:
+    """Scan, refine every term from the scan's starts in turn until one leaves at most GOOD × ``noise`` (the
+    gyro's per-sample SD at rest; the least of them else), drop the terms the data do not support (Fit.on),
+    refine the rest."""
     active = np.ones(24, bool)
-    m, se, sigma = refine(runs, Mechanism.of(scan(runs, start, V)), V, active)
+    best = None
+    for x in scan(runs, start, V):
+        m, se, sigma = refine(runs, Mechanism.of(x), V, active)
+        if best is None or sigma < best[2]:
+            best = m, se, sigma
+        if sigma <= GOOD * noise:
+            break
+    m, se, sigma = best
     support, size = term_support(runs, m, V, sigma)
     f = Fit(m, Mechanism.of(se), sigma, sum(len(r.q) for r in runs), support, size)
     off = [pos for kind, i, pos in TERMS if not f.on(kind, i)]
@@ -390,6 +398,7 @@ MIN_TIME = 10.0  # s: the shortest log
 MIN_REST = 1.0  # s: the rest at a log's start the gyro's noise is measured on
 MIN_MOTION = 5e-3  # m/s: the RMS joint speed over the logs below which its transmission is not excited
 BAND = 2.0  # Hz: the FK's ringing lies above (the shaping state's band), its quasi-static error below
+GOOD = 1.1  # a refined start that leaves at most this times the gyro's noise at rest is taken
 CONVERGED = 1.3  # a fit whose residual SD exceeds the gyro's noise at rest by more than this found no model
 PHI = float(analog.discretise(1, [alignment.BANDWIDTH] * 3, [1.0] * 3, DT)[0][0, 0])  # the gyro's low pass's pole
 TUNED = Platform().p  # the platform experiments.BEST_KF was tuned on (the design values BEST_PLATFORM takes)
@@ -602,9 +611,9 @@ def identify(logs: list[Log], design: dict | None = None, align_matrix=None) -> 
     runs = [prepare(log, A, design) for log in logs]
     check_excitation(runs)
     V = np.array(Platform(**(design or {})).mode_axes).reshape(3, 3)
-    f = fit(runs, V, design_mechanism(design))
     arw, arw_se = noise_density(logs, A)
     noise = float(np.sqrt(np.mean(arw**2) / DT * (1.0 - PHI) / (1.0 + PHI)))  # the gyro's per-sample SD
+    f = fit(runs, V, design_mechanism(design), noise)
     if f.sigma > CONVERGED * noise:
         raise IdentifyError("fit", f.sigma, f"rad/s residual SD, {f.sigma / noise:.2f} times the gyro's noise at rest "
                             f"(> {CONVERGED}): the fit found no model of these logs; give design values closer to "

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from gyroalign import alignment, calibration, chain, experiments, identify
-from gyroalign_components.platform.core import BACKLASH, TRANSMISSION_FREQUENCY
+from gyroalign import alignment, calibration, chain, experiments, identify, scoring
+from gyroalign_components.platform.core import TRANSMISSION_FREQUENCY
 
 ALIGN = calibration.read(calibration.FULL)["compensator"]["align_matrix"]
 SLOW = {"transmission_frequency": [0.8 * f for f in TRANSMISSION_FREQUENCY]}  # transmissions x 0.8
@@ -83,13 +83,24 @@ def test_slow_transmissions():
     assert np.allclose(ident.platform()["fk_compliance"], SLOW["transmission_frequency"], rtol=0.05)
 
 
-def test_stiff_platform_terms_off():
-    """30–40 Hz transmissions with 0.02 mm play, 20–30 Hz modes: what the data support of the play and the
-    transmissions is switched off, so the FK is (almost) the raw encoders'."""
+def fk_rms(platform: dict, seeds=(1, 0), stop_time: float = 20.0) -> float:
+    """RMS norm (°) of the FK's attitude error on the pitch sine, from 5 s after the rise."""
+    r = chain.run_chain(experiments.with_seeds("best_pitch_sin", seeds, {"platform": platform}), stop_time)
+    return float(np.linalg.norm(scoring.score(r, "platform.att_fk", 5.0).rms))
+
+
+def test_stiff_platform_falls_back_to_fk():
+    """30–40 Hz transmissions with 0.02 mm play, 20–30 Hz modes: the nominal FK compensation makes the FK
+    worse than the raw encoders' (the issue's 0.073 against 0.056°); what identify keeps is within 2 % of the
+    raw FK, every kept play within 0.05 mm and every kept frequency above 20 Hz."""
     ident = identify.identify(identify.rig_logs(STIFF, seed=5001))
     print("\n" + ident.report())
     fk = ident.platform()
-    assert max(fk["fk_backlash"]) < 0.1 * BACKLASH[0]
+    raw, nominal, identified = (fk_rms({**STIFF, **c}) for c in ({}, experiments.BEST_PLATFORM, fk))
+    print(f"FK RMS norm: raw {raw:.4f}°, nominal compensation {nominal:.4f}°, identified {identified:.4f}°")
+    assert nominal > 1.1 * raw
+    assert identified < 1.02 * raw
+    assert max(fk["fk_backlash"]) < 0.05e-3
     assert all(f == 0.0 or f > 20.0 for f in fk["fk_compliance"] + fk["fk_mode"])
 
 
