@@ -277,9 +277,11 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> list[np.ndarray]:
     design's, or B_REF where it has none; ``plays+`` from 0.5 on, since without play nothing rings, which fits
     wrong frequencies best), the transmissions' frequencies' over T_SCALES, the plate modes' over M_SCALES,
     ``both`` together over T_SCALES, in each of the ORDERS; then each frequency alone over LOCAL; every damping
-    ZETA_SCAN. One start per order, least cost first. A lightly damped mode fits only near its own frequency:
-    a local fit needs a start within a few per cent, and which scan comes first decides where the others land."""
-    x0 = design.vector()
+    ZETA_SCAN. The design itself and one start per order, least cost first. A lightly damped mode fits only
+    near its own frequency: a local fit needs a start within a few per cent, and which scan comes first decides
+    where the others land."""
+    given = design.vector()
+    x0 = given.copy()
     x0[12:18] = x0[21:24] = ZETA_SCAN
     f_T = np.where(x0[TRANSMISSIONS] > 0, x0[TRANSMISSIONS], F_REF)
     f_M = np.where(x0[PLATE] > 0, x0[PLATE], F_REF)
@@ -287,7 +289,7 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> list[np.ndarray]:
     steps = {"plays": (PLAYS, b, B_SCALES), "plays+": (PLAYS, b, B_SCALES[B_SCALES >= 0.5]),
              "transmissions": (TRANSMISSIONS, f_T, T_SCALES), "modes": (PLATE, f_M, M_SCALES),
              "both": (np.r_[6:12, 18:21], np.concatenate([f_T, f_M]), T_SCALES)}
-    starts = []
+    starts = [given]  # the machine as designed
     for order in ORDERS:
         x = x0.copy()
         for step in order:
