@@ -336,7 +336,8 @@ def refine(runs: list[Run], m: Mechanism, V: np.ndarray, active: np.ndarray) -> 
     sigma2 = float(sol.fun @ sol.fun) / (n - idx.size)
     se = np.zeros_like(x)
     J = sol.jac
-    se[idx] = np.sqrt(np.diag(np.linalg.pinv(J.T @ J)) * sigma2)
+    var = np.diag(np.linalg.pinv(J.T @ J)) * sigma2
+    se[idx] = np.sqrt(np.where(var >= 0.0, var, np.nan))  # NaN: not determined by these data
     return Mechanism.of(x), se, math.sqrt(sigma2)
 
 

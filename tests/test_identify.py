@@ -15,6 +15,7 @@ ALIGN = calibration.read(calibration.FULL)["compensator"]["align_matrix"]
 SLOW = {"transmission_frequency": [0.8 * f for f in TRANSMISSION_FREQUENCY]}  # transmissions x 0.8
 STIFF = {"backlash": [2e-5] * 6, "transmission_frequency": [30.0, 32.0, 34.0, 36.0, 38.0, 40.0],
          "mode_frequency": [25.0, 20.0, 30.0]}  # benchmarks/platform_fk.py's stiffer machine
+RAW_FK = {"fk_backlash": [0.0] * 6, "fk_compliance": [0.0] * 6, "fk_mode": [0.0] * 3}  # no FK compensation
 
 
 def plant(over: dict) -> identify.Mechanism:
@@ -96,7 +97,7 @@ def test_stiff_platform_falls_back_to_fk():
     ident = identify.identify(identify.rig_logs(STIFF, seed=5001))
     print("\n" + ident.report())
     fk = ident.platform()
-    raw, nominal, identified = (fk_rms({**STIFF, **c}) for c in ({}, experiments.BEST_PLATFORM, fk))
+    raw, nominal, identified = (fk_rms({**STIFF, **c}) for c in (RAW_FK, experiments.BEST_PLATFORM, fk))
     print(f"FK RMS norm: raw {raw:.4f}°, nominal compensation {nominal:.4f}°, identified {identified:.4f}°")
     assert nominal > 1.1 * raw
     assert identified < 1.02 * raw
