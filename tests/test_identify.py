@@ -179,3 +179,15 @@ def test_too_little_excitation(nominal_logs):
     with pytest.raises(identify.IdentifyError, match=r"excitation of s1=.*too little motion"):
         identify.identify([nominal_logs[1]])
 
+
+
+def test_cli_names_a_bad_log(nominal_logs, tmp_path):
+    """A bad log ends ``gyroalign identify`` with exit code 2 and one line naming the column, no .ssv written."""
+    path = write_rows(tmp_path / "bad.csv", nominal_logs[0], [c for c in identify.COLUMNS if c != "q_meas[5]"])
+    out = tmp_path / "identified.ssv"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
+    res = subprocess.run([sys.executable, "-m", "gyroalign", "identify", str(path), "-o", str(out)],
+                         capture_output=True, text=True, env=env)
+    assert res.returncode == 2
+    assert "column q_meas[5]" in res.stderr and "missing" in res.stderr
+    assert not out.exists()
