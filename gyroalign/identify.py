@@ -44,6 +44,7 @@ MODES = ("roll", "pitch", "yaw")
 T_SCALES = np.geomspace(0.4, 12.0, 116)  # the transmissions' frequencies' common factor: 3 % steps
 M_SCALES = np.geomspace(0.4, 6.0, 92)  # the plate modes'
 LOCAL = np.geomspace(0.9, 1.1, 15)  # one frequency alone about its start: 1.4 % steps
+FINE = np.geomspace(0.97, 1.03, 13)  # then at the design's damping: 0.5 % steps
 B_SCALES = np.array([0.0, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0])  # the plays' common factor
 F_REF, B_REF = 5.0, 0.3e-3  # Hz, m: where a design value is 0 (none), the scan's reference
 ZETA_SCAN = 0.05  # every damping ratio while scanning: a wider resonance, a wider basin (the fit refines it)
@@ -277,9 +278,9 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> list[np.ndarray]:
     design's, or B_REF where it has none; ``plays+`` from 0.5 on, since without play nothing rings, which fits
     wrong frequencies best), the transmissions' frequencies' over T_SCALES, the plate modes' over M_SCALES,
     ``both`` together over T_SCALES, in each of the ORDERS; then each frequency alone over LOCAL; every damping
-    ZETA_SCAN. The design itself and one start per order, least cost first. A lightly damped mode fits only
-    near its own frequency: a local fit needs a start within a few per cent, and which scan comes first decides
-    where the others land."""
+    ZETA_SCAN; then each frequency alone over FINE at the design's damping. The design itself and one start per
+    order, least cost first. A lightly damped mode fits only near its own frequency: a local fit needs a start
+    within a few per cent, and which scan comes first decides where the others land."""
     given = design.vector()
     x0 = given.copy()
     x0[12:18] = x0[21:24] = ZETA_SCAN
@@ -296,6 +297,9 @@ def scan(runs: list[Run], design: Mechanism, V: np.ndarray) -> list[np.ndarray]:
             x = _best(runs, V, _scaled(x, *steps[step]))
         for i in list(range(6, 12)) + list(range(18, 21)):
             x = _best(runs, V, _scaled(x, slice(i, i + 1), x[i:i + 1], LOCAL))
+        x[12:18], x[21:24] = given[12:18], given[21:24]  # the design's damping: sharper, so finer steps
+        for i in list(range(6, 12)) + list(range(18, 21)):
+            x = _best(runs, V, _scaled(x, slice(i, i + 1), x[i:i + 1], FINE))
         starts.append(x)
     return sorted(starts, key=lambda x: cost(runs, Mechanism.of(x), V))
 
