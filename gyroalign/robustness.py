@@ -8,7 +8,8 @@ cores, bit for bit): the raw encoders' FK; the thesis's chain (its FK of the raw
 compensation, the fuzzy EKF); the best chain with the nominal FK compensation and BEST_KF (``nominal``);
 the best chain with what identify gave (``identified``: its FK and bias_kf) and the FK alone of each; the
 best peer on the identified chain's signals. RMS norm over the axes (°) from 5 s after the rise, as
-study.score_of; the bias error at 30 s on the moving axes against study.bias_bound. Not here: the oracle
+study.score_of; the bias error at 30 s on the moving axes (RMS and largest over the pairs and axes) against
+study.bias_bound. Not here: the oracle
 (bias_kf tuned on each variant's truth).
 
     python -m gyroalign.robustness [--pairs N] [-o results/robustness.md]
@@ -114,7 +115,7 @@ def report(results: dict, pairs: int) -> str:
              f"{IDENT_PLATFORM_SEED}). RMS norm over the axes (°), mean over the pairs; the oracle (bias_kf tuned on "
              "each variant's truth) is not run.", ""]
     head = "| platform | motion | " + " | ".join(LABELS[e] for e in ESTIMATORS) + \
-        " | identified / FK-identified, worst axis | identified / best peer | bias error at 30 s (°/h), max |"
+        " | identified / FK-identified, worst axis | identified / best peer | bias error at 30 s (°/h), RMS; max |"
     lines += [head, "|" + "---|" * (len(ESTIMATORS) + 5)]
     for name, res in results.items():
         if "error" in res:
@@ -124,9 +125,10 @@ def report(results: dict, pairs: int) -> str:
             rows = res[motion]
             mean = {e: np.mean([norm(r[e]) for r in rows]) for e in ESTIMATORS}
             worst = max(float(np.max(r["bias_kf_identified"][0] / r["fk_identified"][0])) for r in rows)
-            bias = max(float(np.max(r["bias"])) for r in rows)
+            bias = np.concatenate([r["bias"] for r in rows])
             lines.append(f"| {name} | {motion} | " + " | ".join(f"{mean[e]:.4f}" for e in ESTIMATORS)
-                         + f" | {worst:.3f} | {mean['bias_kf_identified'] / mean['best_peer']:.3f} | {bias:.0f} |")
+                         + f" | {worst:.3f} | {mean['bias_kf_identified'] / mean['best_peer']:.3f} | "
+                         f"{np.sqrt(np.mean(bias**2)):.0f}; {bias.max():.0f} |")
     lines += ["", f"σ* (study.bias_bound, the gyro's noise terms): {bound:.1f} °/h; 1.1 σ* = {1.1 * bound:.1f} °/h.",
               "", "What identify found per platform:", ""]
     for name, res in results.items():
