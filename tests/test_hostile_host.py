@@ -452,6 +452,8 @@ def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory)
     roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]  # the user site: python_record keeps it
     allowed = roots + [str(Path(p).resolve()) for p in roots]
     forbidden = {str(CHECKOUT), str(out), os.getcwd(), str(Path(os.environ.get("TMPDIR", "/tmp")).resolve())}
+    # a folder that holds the Python installation itself (a virtual environment under /tmp) is no leak
+    forbidden = {f for f in forbidden if not any(a.startswith(f + "/") or a == f for a in allowed)}
     found = {}
     for fmu in fmus:
         with zipfile.ZipFile(fmu) as z:
