@@ -40,9 +40,7 @@ def write(path: Path, params: dict, description: str) -> Path:
     group = ET.SubElement(root, f"{{{NS}}}Parameters")
     for comp, values in params.items():
         for p, name, v in ssv.scalar_parameters(comp, values):
-            tag, attrs = ssv.value_element(p, v)
-            ET.SubElement(ET.SubElement(group, f"{{{NS}}}Parameter", {"name": f"{comp}.{name}"}),
-                          f"{{{NS}}}{tag}", attrs)
+            ssv.add_parameter(group, NS, f"{comp}.{name}", p, v)
     ET.indent(root, space="  ")
     atomic_write(Path(path), '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
                  + "\n")
@@ -62,15 +60,13 @@ def read(path: Path) -> dict:
     for par in ET.parse(path).getroot().iter(f"{{{NS}}}Parameter"):
         comp, _, scalar = par.get("name").partition(".")
         (elem,) = list(par)
-        tag, text = elem.tag.split("}")[1], elem.get("value")
-        value = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true", "String": str}[tag](text)
-        flat.setdefault(comp, {})[scalar] = value
+        flat.setdefault(comp, {})[scalar] = (elem.tag.split("}")[1], elem.get("value"))
     out = {}
     for comp, scalars in flat.items():
         for p in _ports.of(system.core_class(comp).PORTS, "parameter"):
             names = p.scalar_names()
             if names[0] in scalars:
-                values = [scalars.pop(n) for n in names]
+                values = [ssv.read_value(p, *scalars.pop(n)) for n in names]
                 out.setdefault(comp, {})[p.name] = np.array(values).reshape(p.shape) if p.shape else values[0]
         if scalars:
             raise ValueError(f"{path}: unknown parameter {comp}.{next(iter(scalars))}")

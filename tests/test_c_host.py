@@ -129,13 +129,14 @@ def test_c_host_reproduces_the_reference_bit_for_bit(host, unzipped, tmp_path, n
 
 
 def test_percent_in_a_string_parameter_is_text_not_a_format(host, unzipped, tmp_path):
-    """scenario = '%s%s%s%n': a clear fmi2Error whose message shows the value literally, no crash."""
+    """csv_path = '%s%s%s%n': a clear fmi2Error whose message shows the value literally, no crash."""
+    csv = system.core_class("motion_profile").PORTS[0].item("csv")
     p = plan(tmp_path / "plan", unzipped["motion_profile"], "motion_profile", rows=3,
-             params={"scenario": "%s%s%s%n"})
+             params={"scenario": csv, "csv_path": "%s%s%s%n"})
     r = run_host(host, p)
     assert r.returncode == 0, r.stderr
     assert "init 3" in r.stdout
-    assert "'%s%s%s%n'" in r.stderr and "scenario" in r.stderr
+    assert "'%s%s%s%n'" in r.stderr and "csv_path" in r.stderr
 
 
 def test_invalid_parameter_is_an_error_naming_it(host, unzipped, tmp_path):
@@ -149,7 +150,7 @@ FMPY_SCRIPT = textwrap.dedent("""
     import sys
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    fmu, mode, value = sys.argv[1], sys.argv[2], sys.argv[3]
+    fmu, mode, settings = sys.argv[1], sys.argv[2], sys.argv[3:]  # settings: name=value ...
     md = read_model_description(fmu)
     d = extract(fmu)
     f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
@@ -173,8 +174,13 @@ FMPY_SCRIPT = textwrap.dedent("""
         f.instantiate()
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    v = {x.name: x for x in md.modelVariables}["scenario"]
-    f.setString([v.valueReference], [value])
+    for setting in settings:
+        name, value = setting.split("=", 1)
+        v = {x.name: x for x in md.modelVariables}[name]
+        if v.type == "String":
+            f.setString([v.valueReference], [value])
+        else:
+            f.setInteger([v.valueReference], [int(value)])
     try:
         f.exitInitializationMode()
         print("STATUS ok")
@@ -190,10 +196,11 @@ def test_invalid_parameter_through_fmpy_loggers(fmus, tmp_path, mode):
     exit 0."""
     script = tmp_path / "run.py"
     script.write_text(FMPY_SCRIPT)
-    r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, "no_such_motion"],
+    r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, "scenario=99"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "STATUS FMICallException" in r.stdout and "parameter scenario='no_such_motion': unknown" in r.stdout
+    assert "STATUS FMICallException" in r.stdout
+    assert "parameter scenario=99: must be one of 1 = static, 2 = pitch_sin," in r.stdout
 
 
 @pytest.mark.parametrize("mode", ["default-logger", "python-logger", "bare-python-logger"])
@@ -202,7 +209,9 @@ def test_percent_through_fmpy_loggers(fmus, tmp_path, mode):
     ctypes Python logger gets the format unformatted: every '%' doubled, never interpreted."""
     script = tmp_path / "run.py"
     script.write_text(FMPY_SCRIPT)
-    r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, "%s%s%s%n"],
+    csv = system.core_class("motion_profile").PORTS[0].item("csv")
+    r = subprocess.run([sys.executable, str(script), str(fmus["motion_profile"]), mode, f"scenario={csv}",
+                        "csv_path=%s%s%s%n"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "STATUS FMICallException" in r.stdout

@@ -120,7 +120,7 @@ def _replace(core: dict, name: str, node) -> None:
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda c: dict(c["d"])["p"]["d"].append(["adc_bits", 99]), "parameter adc_bits: the value 16.0 is not the "
+    (lambda c: dict(c["d"])["p"]["d"].append(["adc_bits", 99]), "parameter adc_bits: the value 16 is not the "
      "model's 99"),
     (lambda c: _replace(c, "rng", {"o": "os:system", "d": []}), "'os:system' is not a class of this model"),
     (lambda c: _replace(c, "rng", {"rng": {"bit_generator": "MT19937", "state": {}}}), "PCG64"),

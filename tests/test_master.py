@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gyroalign import experiments, system
-from gyroalign.cosim import chain, master
+from gyroalign.cosim import chain, master, ssp_system
 from gyroalign.packaging import build
 
 T_AGREE = 15.0  # s: rest (5 s), smooth start, four 3-s windows of dynamic compensation
@@ -360,3 +360,63 @@ def test_simulate_reuses_an_idle_system_of_the_same_bytes(ssp_dir, tmp_path):
     assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr[-3000:]
     left = [f.name for f in tmp.iterdir() if f.name != f"gyroalign-{os.getuid()}"]
     assert left == []
+
+
+
+def _plain(x):
+    return x.decode() if isinstance(x, bytes) else x
+
+
+def _bound_values(sys_: master.System) -> dict:
+    """{(component, variable): (its fmpy variable, the FMI value its .ssv binding gives)}."""
+    out = {}
+    for inst in sys_.instances:
+        mv = {v.name: v for v in inst.md.modelVariables}
+        for name, _typ, value in inst.bindings:
+            v = mv[name]
+            out[(inst.name, name)] = (v, ssp_system.convert(v.type, value, name, v, inst.choices.get(name, ())))
+    return out
+
+
+def _getters(fmu) -> dict:
+    return {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean, "String": fmu.getString}
+
+
+def _libcosim_values(ssp, wanted: dict) -> dict:
+    """The values libcosim's FMUs hold after initialisation and one step, of ``wanted``'s variables."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_ssp_file(str(ssp), step_size=10_000_000)
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    assert ex.step(1)
+    index = {s.name.decode(): s.index for s in ex.slave_infos()}
+    read = {"Real": obs.last_real_values, "Integer": obs.last_integer_values, "Boolean": obs.last_boolean_values,
+            "String": obs.last_string_values}
+    return {k: _plain(read[v.type](index[k[0]], [v.valueReference])[0]) for k, (v, _) in wanted.items()}
+
+
+@pytest.mark.parametrize("name", sorted(experiments.EXPERIMENTS))
+def test_every_ssv_bound_parameter_reaches_the_fmus_in_our_master_and_libcosim(ssp_dir, name):
+    """Every parameter an experiment's .ssv sets (the choices too: FMI Integers, the one type every
+    SSP tool binds) holds the bound value after initialisation, in our master and in libcosim."""
+    ssp = ssp_dir / f"{name}.ssp"
+    with master.System(ssp) as s:
+        wanted = _bound_values(s)
+        values = ssp_system.parameter_values(s.instances, None, None)
+        ours = {}
+        for inst in s.instances:
+            master._instantiate(inst, values[inst.name], 1.0)
+            ours.update({k: _plain(_getters(inst.fmu)[v.type]([v.valueReference])[0])
+                         for k, (v, _) in wanted.items() if k[0] == inst.name})
+            inst.fmu.fmi2FreeInstance(inst.fmu.component)  # (fmpy's freeInstance also unloads the library)
+            inst.fmu.component = None
+    expected = {k: x for k, (_, x) in wanted.items()}
+    assert ours == expected
+    assert _libcosim_values(ssp, wanted) == expected
+    if name == "multisine":  # a choice away from its default
+        scenario = system.core_class("motion_profile").PORTS[0]
+        assert expected[("motion_profile", "scenario")] == scenario.item("multisine") != scenario.item(scenario.start)

@@ -33,7 +33,7 @@ def run(fmu, csv_path: bytes, steps: int = 800) -> tuple[np.ndarray, bytes]:
         vr = {v.name: v.valueReference for v in r.md.modelVariables}
         r.fmu.setupExperiment(startTime=0.0)
         r.fmu.enterInitializationMode()
-        r.fmu.setString([vr["scenario"]], ["csv"])
+        r.fmu.setInteger([vr["scenario"]], [cls.PORTS[0].item("csv")])
         status = r.fmu.fmi2SetString(r.fmu.component, (fmi2ValueReference * 1)(vr["csv_path"]), 1,
                                      (fmi2String * 1)(csv_path))
         assert status == 0

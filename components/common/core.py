@@ -36,7 +36,7 @@ class _BadValue(ValueError):
 
     def __init__(self, name: str, value, reason: str):
         self.name, self.value, self.reason = name, value, reason
-        super().__init__(f"{self.kind} {name}={_show(value)}: {reason}")
+        super().__init__(f"{self.kind} {name}={_show(value)}: {_cut(reason, REASON_LIMIT)}")
 
     def __reduce__(self):
         return type(self), (self.name, self.value, self.reason)
@@ -64,17 +64,25 @@ def _same(a, b) -> bool:
 SHOW_LIMIT = 200  # characters of a value shown in a message
 
 
+REASON_LIMIT = 1000  # characters of a reason shown (an OS error repeats the file name it was given)
+
+
+def _cut(text: str, limit: int) -> str:
+    """``text``, cut after ``limit`` characters with its length said."""
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
+
 def _show(value) -> str:
     """``value`` for a message: an array to 6 digits; any text longer than SHOW_LIMIT cut, with its length."""
     text = np.array2string(value, precision=6, separator=", ") if isinstance(value, np.ndarray) else repr(value)
-    return text if len(text) <= SHOW_LIMIT else f"{text[:SHOW_LIMIT]}… ({len(text)} characters)"
+    return _cut(text, SHOW_LIMIT)
 
 
 def parse_params(ports, given: dict) -> dict:
     """Validate keyword parameters against the parameter ports; fill defaults.
 
     Real -> float or float ndarray of the port's shape (finite); Integer -> int;
-    Boolean -> bool; String -> str.
+    Boolean -> bool; Enumeration -> its choice (given by name, or by FMI item number); String -> str.
     """
     decl = {p.name: p for p in _ports.of(ports, "parameter")}
     unknown = sorted(set(given) - set(decl))
@@ -88,6 +96,12 @@ def parse_params(ports, given: dict) -> dict:
 
 
 def _coerce(p, v):
+    if p.type == "Enumeration":
+        if isinstance(v, str) and v in p.choices:
+            return v
+        if not isinstance(v, (str, bool, np.bool_)) and _whole(v) in range(1, len(p.choices) + 1):
+            return p.choices[_whole(v) - 1]
+        raise ParameterError(p.name, v, f"must be {p.range_text()}")
     if p.type == "String":
         if not isinstance(v, str):
             raise ParameterError(p.name, v, "must be a string")
@@ -118,6 +132,14 @@ def _coerce(p, v):
             raise ParameterError(name, x, "must be finite" if not math.isfinite(x)
                                  else f"out of range: must be in {p.range_text(i)}")
     return float(a) if not p.shape else a
+
+
+def _whole(v) -> int | None:
+    """``v`` as an int if it is a whole number (an int, or a float with no fraction), else None."""
+    try:
+        return int(v) if int(v) == v else None
+    except (TypeError, ValueError, OverflowError):
+        return None
 
 
 _BOUNDS: dict = {}
@@ -209,12 +231,13 @@ class Core:
     @classmethod
     def checked_state(cls, data, params: dict | None = None) -> dict:
         """The attribute dict encoded in the JSON value ``data``, checked as ``set_state`` says;
-        ``params`` (keyword parameters as the constructor takes them): the state's must equal them."""
+        ``params`` (keyword parameters as the constructor takes them): the state's must equal them
+        as the constructor reads them (an Enumeration's item number is its choice)."""
         classes = _state.package_classes(cls.__module__.split(".")[0], sys.modules)
         d = _state.decode(data, classes)
         if type(d) is not dict or type(d.get("p")) is not dict:
             raise _state.StateError("state: not a state of a model core (no parameters)")
-        for name, v in (params or {}).items():
+        for name, v in (parse_params(cls.PORTS, params) if params else {}).items():
             if name not in d["p"] or not _same(v, d["p"][name]):
                 raise _state.StateError(f"parameter {name}: the value {_show(v)} is not the model's "
                                         f"{_show(d['p'].get(name))}")

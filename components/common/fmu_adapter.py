@@ -4,8 +4,8 @@ Each FMU's slave script subclasses ``CoreSlave`` and sets ``CORE``. Value
 references follow the flat port order: parameters, then inputs, then outputs,
 every vector/matrix element a scalar ``name[i]`` / ``name[i,j]``, then the
 adapter's own two: the hidden local Integer ``_init_error`` and the Boolean
-parameter ``discard_bad_input``. Every Real, Integer and Boolean value
-lives in one float64 array ``_v`` indexed by value reference (a String's slot
+parameter ``discard_bad_input``. Every Real, Integer, Boolean and Enumeration
+(its item number) value lives in one float64 array ``_v`` indexed by value reference (a String's slot
 is unused; Strings live in ``_s``). ``_v`` is never rebound: on linux64 the
 FMU's C bridge (gyroalign/packaging/shim/fmi2_bridge.c) reads and writes it in place,
 so fmi2Get/Set of numbers never enter Python.
@@ -57,7 +57,8 @@ from pythonfmu.enums import Fmi2Status
 from . import state as _state
 from .core import InputError, ParameterError
 
-_VARIABLE = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+# an Enumeration is an Integer to pythonfmu and at the C API (its item number); the modelDescription declares its items
+_VARIABLE = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "Enumeration": Integer, "String": String}
 INIT_ERROR = "_init_error"  # hidden local Integer: 1 if the core could not be built from the parameters
 DISCARD_BAD_INPUT = "discard_bad_input"  # Boolean parameter: a bad input discards the step instead of failing
 _CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
@@ -85,9 +86,12 @@ def variability(port) -> str:
     return "discrete" if port.type in ("Integer", "Boolean") else "continuous"
 
 
-def _cast(kind: str, value):
-    """A scalar of FMI type ``kind`` as the pythonfmu variable declaration expects it."""
-    return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[kind](value)
+def _cast(port, value):
+    """A scalar start value of ``port`` as the pythonfmu variable declaration expects it (an
+    Enumeration's: its item number)."""
+    if port.type == "Enumeration":
+        return port.item(value)
+    return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[port.type](value)
 
 
 def _unused(*_):
@@ -143,7 +147,7 @@ class CoreSlave(Fmi2Slave):
                 self._params.append((p, len(values)))
             for name, start, desc in zip(p.scalar_names(), p.scalar_starts(), p.scalar_descriptions()):
                 self._register(_VARIABLE[p.type], name, p.causality, variability(p), desc,
-                               None if p.causality == "output" else _cast(p.type, start), values, kinds, codes)
+                               None if p.causality == "output" else _cast(p, start), values, kinds, codes)
         n_par = sum(p.size for p, _ in self._params)
         n_in = sum(p.size for p in ordered if p.causality == "input")
         self._in = slice(n_par, n_par + n_in)
@@ -209,15 +213,17 @@ class CoreSlave(Fmi2Slave):
             return self._fail_init(f"{self.instance_name}: initialisation failed: {type(e).__name__}: {e}")
 
     def _parameters(self, values, strings) -> dict:
-        """The core's keyword parameters from value slots ``values`` and ``strings`` (an Integer or
-        Boolean as stored: the core checks whole / 0 or 1)."""
+        """The core's keyword parameters from value slots ``values`` and ``strings`` (an Integer,
+        Boolean or Enumeration item number as stored: the core checks whole / 0 or 1 / an item)."""
         kw = {}
         for p, vr0 in self._params:
             if p.type == "String":
                 kw[p.name] = strings[vr0]
                 continue
             vals = values[vr0:vr0 + p.size]
-            kw[p.name] = vals.reshape(p.shape).copy() if p.shape else float(vals[0])
+            x = float(vals[0])
+            kw[p.name] = vals.reshape(p.shape).copy() if p.shape else \
+                int(x) if p.type != "Real" and x.is_integer() else x  # an Integer's message shows 3, not 3.0
         return kw
 
     def exit_initialization_mode(self):

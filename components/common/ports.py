@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 
 CAUSALITIES = ("parameter", "input", "output")
-TYPES = ("Real", "Integer", "Boolean", "String")
+TYPES = ("Real", "Integer", "Boolean", "Enumeration", "String")
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,7 @@ class Port:
     """One port of a core.
 
     name: Python identifier (also the FMI base name); causality: parameter,
-    input or output; type: Real, Integer, Boolean or String; unit: SI unit
+    input or output; type: Real, Integer, Boolean, Enumeration or String; unit: SI unit
     ("1" for dimensionless, "" for non-Real); display_unit: e.g. "deg";
     shape: () for a scalar, (n,) or (n, m); start: default value (scalar, or a
     nested sequence of the port's shape); labels: one word per element of a
@@ -37,7 +37,9 @@ class Port:
     unbounded on that side; a tuple gives one bound per element), from the physics (a stroke, a voltage rail, a
     positive covariance); checked for parameters by the core's constructor and
     for inputs by its ``step``, and written to the modelDescription as FMI
-    ``min`` / ``max``; nominal: FMI ``nominal`` of a Real (None = not given).
+    ``min`` / ``max``; nominal: FMI ``nominal`` of a Real (None = not given);
+    choices: the item names of an Enumeration parameter (its start is one of them; the
+    core receives the name; at FMI it is an Integer, the item number ``item(name)``, 1-based).
     """
 
     name: str
@@ -52,6 +54,7 @@ class Port:
     min: float | tuple | None = None
     max: float | tuple | None = None
     nominal: float | None = None
+    choices: tuple = field(default=())
 
     def __post_init__(self):
         if self.causality not in CAUSALITIES:
@@ -62,7 +65,16 @@ class Port:
             raise ValueError(f"port {self.name}: only Real ports may have a shape")
         if self.labels and len(self.labels) != self.size:
             raise ValueError(f"port {self.name}: {len(self.labels)} labels for {self.size} elements")
-        if self.type in ("Boolean", "String") and (self.min, self.max, self.nominal) != (None, None, None):
+        if (self.type == "Enumeration") != bool(self.choices):
+            raise ValueError(f"port {self.name}: an Enumeration, and only an Enumeration, has choices")
+        if self.type == "Enumeration" and self.causality != "parameter":
+            raise ValueError(f"port {self.name}: an Enumeration is a parameter")
+        if self.choices and (len(set(self.choices)) != len(self.choices)
+                             or not all(isinstance(c, str) and c.isidentifier() for c in self.choices)):
+            raise ValueError(f"port {self.name}: choices {self.choices!r} must be distinct identifiers")
+        if self.type == "Enumeration" and self.start not in self.choices:
+            raise ValueError(f"port {self.name}: start {self.start!r} is not one of {self.choices!r}")
+        if self.type in ("Boolean", "Enumeration", "String") and (self.min, self.max, self.nominal) != (None,) * 3:
             raise ValueError(f"port {self.name}: a {self.type} port has no min/max/nominal")
         for b in (self.min, self.max):
             if isinstance(b, (tuple, list)) and len(b) != self.size:
@@ -90,6 +102,8 @@ class Port:
         """The valid range of element ``i`` as text, e.g. ``[0, 0.5]``, ``>= 0``, ``finite``."""
         if self.type == "Boolean":
             return "0 or 1"
+        if self.type == "Enumeration":
+            return "one of " + ", ".join(f"{self.item(c)} = {c}" for c in self.choices)
         lo, hi = self.bounds(i)
         if lo is not None and hi is not None:
             return f"[{lo!r}, {hi!r}]"
@@ -98,6 +112,10 @@ class Port:
         if hi is not None:
             return f"<= {hi!r}"
         return "finite"
+
+    def item(self, choice: str) -> int:
+        """The FMI item number (1-based) of an Enumeration's ``choice``."""
+        return self.choices.index(choice) + 1
 
     @property
     def size(self) -> int:

@@ -47,7 +47,8 @@ class Compensator(Core):
         Port("lowpass", "parameter", "Low-pass filter on (off: the raw rate goes on, figs 4-1/4-2)", type="Boolean",
              unit="", start=True),
         Port("static_mode", "parameter", "Static compensation: off, offline (bias_offline, from many rest runs) "
-             "or online (this run's rest-window mean)", type="String", unit="", start="online"),
+             "or online (this run's rest-window mean)", type="Enumeration", unit="", start="online",
+             choices=STATIC_MODES),
         Port("bias_offline", "parameter", "Static bias of the offline calibration (static_mode = offline)",
              unit="rad/s", start=(0.0, 0.0, 0.0), min=-RATE_RANGE, max=RATE_RANGE, display_unit="deg/s", **V3),
         Port("align_matrix", "parameter", "Alignment correction A applied to the statically compensated rate "
@@ -58,7 +59,8 @@ class Compensator(Core):
         Port("dyn2", "parameter", "Dynamic compensation 2 (window slope, non-primary axes) on", type="Boolean",
              unit="", start=False),
         Port("dyn2_method", "parameter", "Dynamic-2 slope: endpoints (thesis: start/end samples) or window_means "
-             "(difference of consecutive window means)", type="String", unit="", start="endpoints"),
+             "(difference of consecutive window means)", type="Enumeration", unit="", start="endpoints",
+             choices=DYN2_METHODS),
         Port("window", "parameter", "Dynamic compensation window (one motion period)", type="Integer", unit="",
              start=300, min=1, max=1_000_000),
         Port("dyn_skip", "parameter", "Windows after the rise whose mean/slope is not used (the smooth start and "
@@ -84,8 +86,6 @@ class Compensator(Core):
     def _configure(self) -> None:
         p = self.p
         # ranges of single values: the ports' min/max (checked by Core)
-        self.require("static_mode", p["static_mode"] in STATIC_MODES, f"must be one of {', '.join(STATIC_MODES)}")
-        self.require("dyn2_method", p["dyn2_method"] in DYN2_METHODS, f"must be one of {', '.join(DYN2_METHODS)}")
         self._offset = [float(c - v) for c, v in zip(p["C_comp"], p["v_null"])]
         self._sf = [float(s) for s in p["scale_factor"]]
         self._wn = [float(w) for w in p["omega_n"]]

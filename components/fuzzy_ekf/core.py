@@ -50,12 +50,13 @@ class FuzzyEKF(Core):
 
     PORTS = (
         Port("filter", "parameter", "fuzzy_ekf (the thesis's, Euler state), bias_kf (Euler + gyro biases, noise from "
-             "the gyro and FK parameters) or adaptive_bias_kf (bias_kf with R by covariance matching)", type="String",
-             unit="", start="fuzzy_ekf"),
-        Port("mode", "parameter", "F = I (thesis, eq. 3.14) or linearised (full)", type="String", unit="",
-             start="thesis"),
+             "the gyro and FK parameters) or adaptive_bias_kf (bias_kf with R by covariance matching)",
+             type="Enumeration", unit="", start="fuzzy_ekf", choices=FILTERS),
+        Port("mode", "parameter", "F = I (thesis, eq. 3.14) or linearised (full)", type="Enumeration", unit="",
+             start="thesis", choices=MODES),
         Port("weighting", "parameter", "Q/R weights: fixed (alpha = beta = 0), thesis (alpha = beta = fuzzy) "
-             "or ratio (alpha = fuzzy, beta = -fuzzy)", type="String", unit="", start="thesis"),
+             "or ratio (alpha = fuzzy, beta = -fuzzy)", type="Enumeration", unit="", start="thesis",
+             choices=WEIGHTINGS),
         Port("Q", "parameter", "Process noise variance per step (diagonal)", unit="rad2", start=Q_DEFAULT,
              min=0.0, max=1.0, **A3),
         Port("R", "parameter", "Measurement noise variance (diagonal)", unit="rad2", start=(1e-5,) * 3, min=1e-15,
@@ -147,9 +148,6 @@ class FuzzyEKF(Core):
 
     def _configure(self) -> None:
         p = self.p
-        self.require("filter", p["filter"] in FILTERS, f"must be one of {', '.join(FILTERS)}")
-        self.require("mode", p["mode"] in MODES, f"must be one of {', '.join(MODES)}")
-        self.require("weighting", p["weighting"] in WEIGHTINGS, f"must be one of {', '.join(WEIGHTINGS)}")
         f_c = p["fk_colour_frequency"]
         self.require("fk_colour_frequency", bool(np.all((f_c == 0.0) | (f_c >= 0.5))),
                      "each must be 0 (no shaping state on that axis) or >= 0.5 Hz")

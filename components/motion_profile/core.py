@@ -35,7 +35,8 @@ class MotionProfile(Core):
     """Rest at the work point for t_rest, smooth start, then the scenario's motion."""
 
     PORTS = (
-        Port("scenario", "parameter", "motion: " + ", ".join(SCENARIOS), "", "pitch_sin", type="String"),
+        Port("scenario", "parameter", "the motion", "", "pitch_sin", type="Enumeration",
+             choices=SCENARIOS),
         Port("amplitude", "parameter", "amplitude of roll_sin, pitch_sin, yaw_sin", "rad", 10.0 * DEG,
              display_unit="deg", min=0.0, max=45.0 * DEG),
         Port("heave_amplitude", "parameter", "amplitude of heave_sin", "m", 0.03, display_unit="mm", min=0.0, max=0.5),
@@ -66,8 +67,6 @@ class MotionProfile(Core):
 
     def _configure(self) -> None:
         p = self.p
-        if p["scenario"] not in SCENARIOS:
-            raise ParameterError("scenario", p["scenario"], f"unknown; known: {', '.join(SCENARIOS)}")
         # ranges of single values: the ports' min/max (checked by Core)
         self.work = np.concatenate([p["work_position"], p["work_attitude"]])
         name = p["scenario"]
@@ -75,7 +74,7 @@ class MotionProfile(Core):
             try:
                 self.table = sc.read_pose_csv(p["csv_path"])
             except (OSError, ValueError) as e:
-                raise ParameterError("csv_path", p["csv_path"], str(e)) from None
+                raise ParameterError("csv_path", p["csv_path"], f"{e} (the file scenario csv reads)") from None
         elif name == "multisine":
             peak = np.concatenate([p["multisine_position_peak"], p["multisine_attitude_peak"]])
             self.table = sc.multisine_table(np.random.default_rng(p["seed"]), peak)

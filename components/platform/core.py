@@ -87,7 +87,8 @@ class Platform(Core):
         Port("fk_jacobian_step", "parameter", "FK forward-difference step of the numerical Jacobian", "1", 1e-7,
              min=1e-12, max=1e-3),
         Port("fk_source", "parameter", "joint values the FK reads: encoders (the measured motor side) or "
-             "command (the commanded joints, the theoretical value)", "", "encoders", type="String"),
+             "command (the commanded joints, the theoretical value)", "", "encoders", type="Enumeration",
+             choices=FK_SOURCES),
         Port("fk_backlash", "parameter", "play the FK takes out of the encoder values (backlash compensation, "
              "fk_source = encoders): it reads the play operator of this width on q_meas, q_B = clip(q_B, q_meas - "
              "fk_backlash/2, q_meas + fk_backlash/2), centred at home; 0: none", "m", (0.0,) * 6, shape=(6,),
@@ -133,7 +134,6 @@ class Platform(Core):
     def _configure(self) -> None:
         p = self.p
         # ranges of single values: the ports' min/max (checked by Core)
-        self.require("fk_source", p["fk_source"] in FK_SOURCES, f"must be one of {', '.join(FK_SOURCES)}")
         self.require("leg_max", p["leg_max"] > p["leg_min"], f"must be > leg_min={p['leg_min']!r}")
         self.nominal = three_rail(p["rail_radius"], p["rail_direction"], p["rail_half_length"], p["joint_radius"])
         self.home = [0.0, 0.0, p["home_height"], 0.0, 0.0, 0.0]

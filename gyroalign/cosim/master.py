@@ -87,7 +87,7 @@ def _instantiate(inst: Component, values: list, stop_time: float) -> None:
             values = [(v.name, v.type, v.start)] + values
     for var, _typ, value in values:
         v = mv[var]
-        x = convert(v.type, value, f"{inst.name}.{var}")
+        x = convert(v.type, value, f"{inst.name}.{var}", v, inst.choices.get(var, ()))
         {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean,
          "String": fmu.setString}[v.type]([v.valueReference], [x])
     fmu.setupExperiment(startTime=0.0, stopTime=stop_time)

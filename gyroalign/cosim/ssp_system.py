@@ -27,7 +27,8 @@ from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.ssd import read_ssd, read_ssv
 
-from gyroalign import experiments, paths
+from gyroalign import experiments, paths, system
+from gyroalign.packaging.model_description import TOOL
 
 TYPES = ("Real", "Integer", "Boolean")  # connector types the master exchanges
 
@@ -59,6 +60,7 @@ class Component:
     ports: dict  # connector name -> Connector
     bindings: list  # (name, type, value string)
     set_names: set  # names of the bound parameter sets (ours: the experiment's name)
+    choices: dict = field(default_factory=dict)  # choice parameter -> item names (``choices``)
     fmu: FMU2Slave | None = None
     log: list = field(default_factory=list)  # messages the FMU logged (status > warning)
     callbacks: object = None  # the ctypes callbacks, kept alive
@@ -141,10 +143,19 @@ def read_system(ssp: Path, workdir: Path) -> tuple[list[Component], list[tuple]]
         bindings = [(p.name, p.type, p.value) for b in comp.parameterBindings
                     for ps in b.parameterValues for p in ps.parameters]
         set_names = {ps.name for b in comp.parameterBindings for ps in b.parameterValues}
-        instances.append(Component(comp.name, comp.source, fmu_dir, md, ports, bindings, set_names))
+        instances.append(Component(comp.name, comp.source, fmu_dir, md, ports, bindings, set_names, choices(md)))
     conns = [(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections]
     _check_connector_types(ssd_xml, {i.source: i.md for i in instances})
     return instances, conns
+
+
+def choices(md) -> dict[str, tuple]:
+    """{variable: item names} of a gyroalign FMU's choice parameters (its core's Enumeration ports:
+    FMI Integers 1..n, which may then be given by item name); {} for another tool's FMU."""
+    by_model = {model: c for c, model in system.COMPONENTS.items()}
+    if not (md.generationTool or "").startswith(TOOL) or md.modelName not in by_model:
+        return {}
+    return {p.name: p.choices for p in system.core_class(by_model[md.modelName]).PORTS if p.type == "Enumeration"}
 
 
 def _member(z: zipfile.ZipFile, name: str) -> bytes | None:
@@ -246,9 +257,10 @@ def parameter_values(instances, ssv, parameters) -> dict:
                 settable = [f"{comp}.{n}" for n, v in mv.items() if v.causality in ("parameter", "input")]
                 raise SimulationError(f"parameter {comp}.{var}: no such parameter in {Path(by_name[comp].source).name}"
                                       + suggest(f"{comp}.{var}", settable))
-            if typ is not None and typ != mv[var].type:
+            items = by_name[comp].choices.get(var, ())
+            if typ is not None and typ != mv[var].type and not (items and typ in BY_ITEM):
                 raise SimulationError(f"parameter {comp}.{var}: given as {typ}, FMU variable is {mv[var].type}")
-            convert(mv[var].type, value, f"{comp}.{var}", mv[var])  # every value checked before any run
+            convert(mv[var].type, value, f"{comp}.{var}", mv[var], items)  # every value checked before any run
     return out
 
 
@@ -262,18 +274,27 @@ def suggest(name: str, known: list[str]) -> str:
 INT32 = (-2**31, 2**31 - 1)  # the range of an fmi2Integer
 SHOW_LIMIT = 200  # characters of a value shown in a message
 BOOLEAN_TEXT = {"true": True, "false": False, "1": True, "0": False}
+BY_ITEM = ("Integer", "Enumeration", "String")  # .ssv bindings of a choice: its item number or item name
 
 
-def convert(typ: str, value, where: str, var=None):
+def convert(typ: str, value, where: str, var=None, items: tuple = ()):
     """``value`` as an FMU variable of type ``typ`` takes it, or SimulationError naming ``where``:
     a Real is a finite number, an Integer a whole number within int32 (never wrapped or cut), a
     Boolean true/false/1/0 (text in any case, or a bool, or 0/1); ``var`` (an fmpy ModelVariable):
-    its min and max are checked too."""
+    its min and max are checked too; ``items``: the item names of a choice (an Integer 1..n), which
+    may then be given by number or name (its number returned)."""
     def bad(reason: str):
         text = repr(value)
         shown = text if len(text) <= SHOW_LIMIT else f"{text[:SHOW_LIMIT]}… ({len(text)} characters)"
         return SimulationError(f"parameter {where}={shown}: {reason}")
 
+    if items:
+        if isinstance(value, str) and value.strip() in items:
+            return items.index(value.strip()) + 1
+        try:
+            return convert(typ, value, where, var)
+        except SimulationError:
+            raise bad("not one of " + ", ".join(f"{i} = {n}" for i, n in enumerate(items, 1))) from None
     if typ == "String":
         if not isinstance(value, str):
             raise bad("not a valid String")

@@ -39,7 +39,7 @@ def port_table(core_class) -> str:
                 continue
             name = p.name + ("" if not p.shape else "[" + ",".join(f"1..{d}" for d in p.shape) + "]")
             starts = p.scalar_starts()
-            start = "" if c == "output" else (
+            start = "" if c == "output" else f"{p.item(p.start)} ({p.start})" if p.type == "Enumeration" else (
                 _fmt(starts[0]) if len(set(map(repr, starts))) == 1 else ", ".join(_fmt(s) for s in starts))
             unit = p.unit if p.type == "Real" else ""
             disp = (p.display_unit or p.unit) if p.type == "Real" else ""

@@ -2,8 +2,9 @@
 ranges or ModelStructure).
 
 ``fix_model_description``: UnitDefinitions (SI base-unit exponents, display units),
-unit/displayUnit, exact (repr) start, min/max/nominal on every Real and Integer, variability,
-ModelStructure Outputs + InitialUnknowns (FMI 2.0 §2.2.8), a fresh GUID, generation tool,
+unit/displayUnit, exact (repr) start, min/max/nominal on every Real and Integer (a choice, our
+Enumeration port, is an FMI Integer 1..n with its items in the description: ``choice_variable``),
+variability, ModelStructure Outputs + InitialUnknowns (FMI 2.0 §2.2.8), a fresh GUID, generation tool,
 description, DefaultExperiment; the adapter's own variables (the hidden local ``_init_error``, the
 Boolean parameter ``discard_bad_input``) are kept as pythonfmu wrote them.
 """
@@ -17,7 +18,8 @@ from pythonfmu import __version__ as PYTHONFMU_VERSION
 from gyroalign.units import BASE, display_conversion, parse_unit
 from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT, INIT_ERROR, variability
 
-GENERATION_TOOL = f"gyroalign build (PythonFMU {PYTHONFMU_VERSION})"
+TOOL = "gyroalign build"  # the generationTool of every FMU we build starts so
+GENERATION_TOOL = f"{TOOL} (PythonFMU {PYTHONFMU_VERSION})"
 # (causality, variability) of the adapter's own variables
 ADAPTER_VARIABLES = {INIT_ERROR: ("local", "discrete"), DISCARD_BAD_INPUT: ("parameter", "fixed")}
 DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01"}
@@ -52,6 +54,14 @@ def unit_definitions(ports) -> ET.Element:
     return root
 
 
+def choice_variable(sv: ET.Element, port) -> None:
+    """Declare the choice parameter ``port`` as the FMI Integer 1..n that every SSP tool binds (libcosim
+    ignores FMI 2 Enumeration variables, OMSimulator binds no String from an .ssv): its items named in
+    the description, e.g. ``…; 1 = static, 2 = pitch_sin``."""
+    sv.set("description", f"{sv.get('description')}; " + ", ".join(f"{port.item(c)} = {c}" for c in port.choices))
+    sv.find("Integer").attrib.update({"min": "1", "max": str(len(port.choices))})
+
+
 # -- modelDescription -------------------------------------------------------------
 def fix_model_description(xml: bytes, core_class, description: str) -> bytes:
     """Rewrite pythonfmu's modelDescription.xml for ``core_class`` (see module doc)."""
@@ -84,6 +94,9 @@ def fix_model_description(xml: bytes, core_class, description: str) -> bytes:
         if sv.get("causality") != p.causality:
             raise ValueError(f"{sv.get('name')}: causality {sv.get('causality')} != port {p.causality}")
         sv.set("variability", variability(p))
+        if p.type == "Enumeration":
+            choice_variable(sv, p)
+            continue
         typ = sv.find(p.type)
         if p.type == "Real":
             typ.set("unit", p.unit)

@@ -126,8 +126,7 @@ def ssv_tree(experiment: str, component: str) -> ET.Element:
                        "description": f"{exp.description} — {component}"})
     params = ET.SubElement(root, _q("ssv", "Parameters"))
     for p, name, v in ssv.scalar_parameters(component, exp.params.get(component, {})):
-        tag, attrs = ssv.value_element(p, v)
-        ET.SubElement(ET.SubElement(params, _q("ssv", "Parameter"), {"name": name}), _q("ssv", tag), attrs)
+        ssv.add_parameter(params, NS["ssv"], name, p, v)
     return root
 
 

@@ -2,10 +2,14 @@
 
 Cases per FMU (each in a fresh instance, through fmpy, one worker process per FMU):
 
-- parameter: every scalar parameter × {NaN, ±Inf, 0, −1, 1e308, just below min, just above max}
-  (Booleans × {2, −1}; Strings × {'%s%s%s%n', 'no such value'}). Expected: fmi2Error from
-  fmi2ExitInitializationMode naming the variable when the value is outside the port's range;
-  a value inside it initialises (or fails a derived condition with a message naming it).
+- parameter: every scalar parameter × {NaN, ±Inf, 0, −1, 1e308, min, max, just below min, just
+  above max} (Booleans × {2, −1}; choices × {every item, 0, n + 1, ±2³¹}; Strings ×
+  {'%s%s%s%n', 'no such value'}). Expected: fmi2Error from fmi2ExitInitializationMode naming the
+  variable when the value is outside the port's range; a value inside it initialises (or fails a
+  derived condition with a message naming it) and then runs RISE_STEPS steps on the reference
+  inputs, past the rise of ``running``, every step OK and every output finite. The values inside
+  the range run again in every other mode of the component (``variants``: each other item of
+  each choice, the other value of each Boolean switch: the bias filters, the compensation modes).
 - input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step 10 of a
   run driven by the component's reference inputs, with ``discard_bad_input`` true. Expected:
   fmi2Discard naming the input; then the good input of step 10 again: the rest of the run equals
@@ -14,7 +18,11 @@ Cases per FMU (each in a fresh instance, through fmpy, one worker process per FM
   doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h beyond the largest
   step, a step past the stop time, a bad input without ``discard_bad_input`` (fmi2Error), h = 2T
   equal to two steps of T) and FMU states (a serialised round trip repeats a step bit for bit; a
-  state with one byte flipped or a pickle for its payload is refused, the run unchanged).
+  state with one byte flipped or a pickle for its payload is refused, the run unchanged); a reset
+  then the same run again, two instances interleaved and two on two threads (each the undisturbed
+  run bit for bit); instantiation with a wrong GUID, a missing resources folder or as Model
+  Exchange; a value reference out of range or of another type, a NULL value array; a 1 MB String
+  (its message stays short).
 
 Every case also checks that no output is ever NaN or infinite. ``python -m gyroalign faults``
 writes the table (results/faults.md).
@@ -36,6 +44,8 @@ from gyroalign.validation import validate
 from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT
 
 STEPS, BAD_STEP = 20, 10  # steps per run; the step whose input is bad
+RISE_STEPS = 550  # steps of a parameter case that initialised: 0.5 s past the rise of running at t_rest = 5 s
+MESSAGE_LIMIT = 4096  # characters: a message about a huge value stays this short
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
@@ -50,6 +60,7 @@ class Case:
     message: str = ""
     finite: bool = True
     recovered: bool | None = None  # input cases: the run after the bad input equals the undisturbed one
+    variant: str = ""  # the mode the case runs in: "" (the reference's) or "<parameter>=<value>" (``variants``)
 
     @property
     def passed(self) -> bool:
@@ -98,8 +109,14 @@ def parameter_cases(name: str) -> list[Case]:
         if p.type == "String":
             out += [Case(name, "parameter", n, v, "ok-or-named-error") for v in ("%s%s%s%n", "no such value")]
             continue
+        if p.type == "Enumeration":
+            items = range(1, len(p.choices) + 1)
+            out += [Case(name, "parameter", n, v, "ok-or-named-error" if v in items else "error")
+                    for v in (-2**31, -1, 0, *items, len(items) + 1, 2**31 - 1)]
+            continue
         lo, hi = p.bounds(i)
-        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
+        values = _beyond(p, i, [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308]
+                         + [float(b) for b in (lo, hi) if b is not None])
         if p.type == "Integer":
             values = [v for v in values if math.isfinite(v)]
             values = sorted({int(math.floor(v)) if v != 1e308 else 2**31 - 1 for v in values}
@@ -109,7 +126,47 @@ def parameter_cases(name: str) -> list[Case]:
         for v in values:
             expect = "ok-or-named-error" if p.contains(v, i) else "error"
             out.append(Case(name, "parameter", n, _encode(float(v) if p.type == "Real" else v), expect))
+    return list({(c.variable, repr(c.value)): c for c in out}.values())  # a bound may also be 0 or -1
+
+
+def variants(name: str) -> list[str]:
+    """The component's other modes, one change each from the reference's parameters: every other
+    item of each choice, the other value of each Boolean parameter ("<parameter>=<value>"); a mode
+    the core refuses with the reference's other parameters (e.g. scenario=csv without a file) is
+    left out."""
+    from gyroalign_components.common.core import ParameterError
+
+    cls, ref = system.core_class(name), validate.reference_params(name)
+    out = []
+    for p in cls.PORTS:
+        base = ref.get(p.name, p.start)
+        others = [c for c in p.choices if c != base] if p.type == "Enumeration" else \
+            [not base] if p.type == "Boolean" and p.causality == "parameter" else []
+        for v in others:
+            try:
+                cls(**{**ref, p.name: v})
+            except ParameterError:
+                continue
+            out.append(f"{p.name}={str(v).lower() if isinstance(v, bool) else v}")
     return out
+
+
+def variant_params(name: str, variant: str) -> dict:
+    """The FMI values (``{FMI name: value}``) that put component ``name`` in mode ``variant``."""
+    if not variant:
+        return {}
+    port, _, text = variant.partition("=")
+    p = next(p for p in system.core_class(name).PORTS if p.name == port)
+    value = text == "true" if p.type == "Boolean" else text
+    return validate.scalar_params(name, {port: value})
+
+
+def variant_cases(name: str) -> list[Case]:
+    """The parameter cases inside their ranges, in every other mode of the component (not the
+    mode's own parameter)."""
+    inside = [c for c in parameter_cases(name) if c.expect != "error"]
+    return [Case(name, "parameter", c.variable, c.value, c.expect, variant=v) for v in variants(name)
+            for c in inside if c.variable.split("[")[0] != v.partition("=")[0]]
 
 
 def input_cases(name: str) -> list[Case]:
@@ -127,20 +184,26 @@ def input_cases(name: str) -> list[Case]:
 STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
                "h = 0", "h < 0", "h = 1e9 s", "step past stopTime", "bad input by default",
                "FMU state: a corrupt byte", "FMU state: a pickle", "h = 2 T equals two steps",
-               "FMU state: serialised round trip")
+               "FMU state: serialised round trip", "reset, then the same run", "two instances interleaved",
+               "two instances on two threads", "instantiate: wrong GUID", "instantiate: no resources folder",
+               "instantiate: as Model Exchange", "value reference out of range", "value reference of another type",
+               "NULL value array", "a 1 MB String")
 
 
-OK_STATE_CASES = ("h = 2 T equals two steps", "FMU state: serialised round trip")
+OK_STATE_CASES = ("h = 2 T equals two steps", "FMU state: serialised round trip", "reset, then the same run",
+                  "two instances interleaved", "two instances on two threads")
 
 
 def state_cases(name: str) -> list[Case]:
-    has_inputs = bool(system.core_class(name).input_names())
+    cls = system.core_class(name)
+    wanted = {"bad input by default": bool(cls.input_names()),
+              "a 1 MB String": any(p.type == "String" for p in cls.PORTS)}
     return [Case(name, "state", c, None, "ok" if c in OK_STATE_CASES else "error") for c in STATE_CASES
-            if has_inputs or c != "bad input by default"]
+            if wanted.get(c, True)]
 
 
 def cases(name: str) -> list[Case]:
-    return parameter_cases(name) + input_cases(name) + state_cases(name)
+    return parameter_cases(name) + variant_cases(name) + input_cases(name) + state_cases(name)
 
 
 # -- running (in a worker process: fmpy raises on an error status, so each call is checked) --------------
@@ -170,10 +233,11 @@ class _Run:
         worst = [m for s, m in self.messages if s >= 1]
         return worst[-1] if worst else ""
 
-    def init(self, extra: dict | None = None) -> str:
+    def init(self, extra: dict | None = None, steps: int = STEPS) -> str:
+        """Initialise with the reference's parameters and ``extra``, for a run of ``steps`` steps."""
         fmu = self.runner.fmu
         params = {**validate.scalar_params(self.name, validate.reference_params(self.name)), **(extra or {})}
-        s = self.call(fmu.setupExperiment, None, 0.0, STEPS * system.DT)
+        s = self.call(fmu.setupExperiment, None, 0.0, steps * system.DT)
         s = s if s != "OK" else self.call(fmu.enterInitializationMode)
         if s == "OK":
             for n, x in params.items():
@@ -214,13 +278,12 @@ def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
     value = _decode(c.value)
     try:
         if c.kind == "parameter":
-            c.status = r.init({c.variable: value})
-            if c.status == "OK":
-                ys = []
-                for k in range(3):
-                    r.step(k)
-                    ys.append(r.outputs())
-                c.finite = bool(np.isfinite(ys).all())
+            c.status = r.init({**variant_params(c.component, c.variant), c.variable: value}, RISE_STEPS)
+            for k in range(RISE_STEPS if c.status == "OK" else 0):
+                c.status = r.step(k)
+                if c.status != "OK":
+                    break
+                c.finite = c.finite and bool(np.isfinite(r.outputs()).all())
         elif c.kind == "input":
             r.init({DISCARD_BAD_INPUT: True})
             ys = []
@@ -271,6 +334,11 @@ def _state_case(r: _Run, case: str, clean: np.ndarray) -> str:
         u = r.ref.u[0].copy()
         u[0] = math.nan
         return r.step(0, u=u)
+    if case in _MORE_STATE_CASES:
+        try:
+            return _MORE_STATE_CASES[case](r, clean)
+        except RuntimeError as e:  # a step of a run that should have gone through
+            return str(e)
     # h = 2 T: one communication step of two samples equals two steps of one (inputs held)
     s0 = r.step(0)
     r.runner.set(r.ins, r.ref.u[1])
@@ -308,6 +376,117 @@ def _fmu_state_case(r: _Run, case: str, clean: np.ndarray) -> str:
     s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(bytes(bad)))
     r.step(2)
     return s if np.array_equal(r.outputs(), clean[2]) else f"{s}, and the run changed"
+
+
+def _run_of(r: _Run, steps: int = STEPS) -> np.ndarray:
+    """The outputs of ``steps`` steps of an initialised instance on the reference inputs."""
+    y = []
+    for k in range(steps):
+        s = r.step(k)
+        if s != "OK":
+            raise RuntimeError(f"step {k}: {s}: {r.message()}")
+        y.append(r.outputs())
+    return np.array(y)
+
+
+def _same_as(clean: np.ndarray, *runs: np.ndarray) -> str:
+    return "OK" if all(np.array_equal(y, clean) for y in runs) else "a run differs from the undisturbed one"
+
+
+def _reset(r: _Run, clean) -> str:
+    _run_of(r, BAD_STEP)
+    s = r.call(r.runner.fmu.reset)
+    s = s if s != "OK" else r.init()
+    return s if s != "OK" else _same_as(clean, _run_of(r))
+
+
+def _second(r: _Run) -> _Run:
+    q = _Run(Path(r.runner.fmu.unzipDirectory), r.name, Path(r.runner.fmu.unzipDirectory))
+    q.init()
+    return q
+
+
+def _interleaved(r: _Run, clean) -> str:
+    q = _second(r)
+    try:
+        ys = [], []
+        for k in range(STEPS):
+            for run, y in zip((r, q), ys):
+                run.step(k)
+                y.append(run.outputs())
+        return _same_as(clean, *map(np.array, ys))
+    finally:
+        q.free()
+
+
+def _threads(r: _Run, clean) -> str:
+    import concurrent.futures
+
+    q = _second(r)
+    try:
+        with concurrent.futures.ThreadPoolExecutor(2) as pool:
+            return _same_as(clean, *pool.map(_run_of, (r, q)))
+    finally:
+        q.free()
+
+
+def _instantiate(r: _Run, guid: str | None = None, resources: str | None = None, fmu_type: int = 1) -> str:
+    """fmi2Instantiate of a second instance with one argument changed: Error if it returns NULL."""
+    from ctypes import byref
+
+    f, md = r.runner.fmu, r.runner.md
+    uri = (Path(f.unzipDirectory) / "resources").as_uri() if resources is None else resources
+    c = f.fmi2Instantiate(b"second", fmu_type, (guid or md.guid).encode(), uri.encode(), byref(r.runner._cb),
+                          0, 1)
+    if not c:
+        return "Error"
+    f.fmi2FreeInstance(c)
+    return "OK"
+
+
+def _wrong_vr(r: _Run, clean, other_type: bool) -> str:
+    vars_ = r.runner.md.modelVariables
+    vr = next(v.valueReference for v in vars_ if v.type != "Real") if other_type else len(vars_) + 1000
+    return r.call(r.runner.fmu.getReal, [vr])
+
+
+def _null_array(r: _Run, clean) -> str:
+    from fmpy.fmi2 import fmi2ValueReference
+
+    f = r.runner.fmu
+    vr = (fmi2ValueReference * 1)(r.runner.vars[r.cls.output_names()[0]].valueReference)
+    return r.call(f.fmi2GetReal, f.component, vr, 1, None)
+
+
+def _huge_string(r: _Run, clean) -> str:
+    """A 1 MB String where the core reads it at initialisation: a named error, its message short."""
+    f = r.runner.fmu
+    f.reset()
+    r.messages.clear()
+    p = next(p for p in r.cls.PORTS if p.type == "String")
+    r.call(f.setupExperiment, None, 0.0, STEPS * system.DT)
+    r.call(f.enterInitializationMode)
+    if p.name == "csv_path":  # read only in the csv scenario
+        v = r.runner.vars["scenario"]
+        f.setInteger([v.valueReference], [system.core_class(r.name).PORTS[0].item("csv")])
+    f.setString([r.runner.vars[p.name].valueReference], ["x" * 1_000_000])
+    s = r.call(f.exitInitializationMode)
+    longest = max((len(m) for _, m in r.messages), default=0)
+    return s if longest <= MESSAGE_LIMIT else f"{s}, but a message of {longest} characters"
+
+
+_MORE_STATE_CASES = {
+    "reset, then the same run": _reset,
+    "two instances interleaved": _interleaved,
+    "two instances on two threads": _threads,
+    "instantiate: wrong GUID": lambda r, clean: _instantiate(r, guid="{00000000-0000-0000-0000-000000000000}"),
+    "instantiate: no resources folder": lambda r, clean: _instantiate(r, resources="file:///no/such/folder/"),
+    "instantiate: as Model Exchange": lambda r, clean: _instantiate(r, fmu_type=0),
+    "value reference out of range": lambda r, clean: _wrong_vr(r, clean, False),
+    "value reference of another type": lambda r, clean: _wrong_vr(r, clean, True),
+    "NULL value array": _null_array,
+    "a 1 MB String": _huge_string,
+}
 
 
 def worker(name: str, fmu: str, out: str) -> None:
