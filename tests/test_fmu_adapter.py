@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 
@@ -289,11 +290,11 @@ def test_loader_without_the_bridge_fails_instantiate_with_a_message(toy, tmp_pat
         pytest.skip(NO_SHIM)
     with zipfile.ZipFile(fmu) as z:
         z.extractall(tmp_path)
-    (tmp_path / "binaries" / "linux64" / "Toy_bridge.so").unlink()
+    (tmp_path / "binaries" / "linux64" / f"Toy_bridge_cp{sys.version_info[0]}{sys.version_info[1]}.so").unlink()
     log = Log()
     with pytest.raises(Exception, match="instantiate"):
         FmuRunner(fmu, logger=log, unzip_dir=tmp_path)
-    assert log.find(3, "cannot load the FMU's bridge") and log.find(3, "rebuild the FMU"), log.records
+    assert log.find(3, "this FMU has no bridge for it") and log.find(3, "rebuild the FMU"), log.records
 
 
 def test_nan_input_discards_with_message(toy):

@@ -303,7 +303,7 @@ def test_modules_planted_in_the_build_and_working_folders_never_run(host, tmp_pa
 
 def test_a_relative_dlopen_then_chdir_loads_the_fmus_own_bridge(host, toy, tmp_path):
     """dlopen('binaries/linux64/<id>.so') from the FMU's folder, then chdir to a folder with a
-    planted binaries/linux64/<id>_bridge.so: the FMU still loads its own bridge (resolved when the
+    planted binaries/linux64/<id>_bridge_cp<XY>.so: the FMU still loads its own bridge (resolved when the
     library was loaded) and runs; the planted one is never loaded."""
     d, md = toy
     ident = md.coSimulation.modelIdentifier
@@ -313,8 +313,9 @@ def test_a_relative_dlopen_then_chdir_loads_the_fmus_own_bridge(host, toy, tmp_p
     src = tmp_path / "plant.c"
     src.write_text(f'#include <stdio.h>\n__attribute__((constructor)) static void p(void) '
                    f'{{ FILE *f = fopen("{marker}", "w"); if (f) fclose(f); }}\n')
-    subprocess.run([CC, "-shared", "-fPIC", "-o", str(evil / bridge.SHIM_BINARIES / f"{ident}_bridge.so"), str(src)],
-                   check=True)
+    for py in bridge.pythons():
+        planted = evil / bridge.SHIM_BINARIES / f"{ident}_bridge_cp{py['version'].replace('.', '')}.so"
+        subprocess.run([CC, "-shared", "-fPIC", "-o", str(planted), str(src)], check=True)
     st, out, err = run(host, toy, "chdir", str(evil), lib=f"{bridge.SHIM_BINARIES}/{ident}.so", cwd=d)
     assert st == {"initialise": 0, "step": 0} and not marker.exists()
 
@@ -444,13 +445,13 @@ def test_a_python_host_forks_and_exits_with_live_instances(tmp_path_factory, tmp
 
 # -- what the binaries record -------------------------------------------------------------------------------
 def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory):
-    """Every absolute path in the strings of every built FMU's linux64 binaries lies under the Python
-    installation (sys.prefix, sys.base_prefix, the user site); none names the checkout, the build or
-    temporary folder, or the working folder."""
+    """Every absolute path in the strings of every built FMU's linux64 binaries (the loader and every
+    bridge) lies under the Python installation (sys.prefix, sys.base_prefix, the user site); none names
+    the checkout, the build or temporary folder, or the working folder."""
     out = tmp_path_factory.mktemp("strings-build")
     fmus = build.build_fmus(out)
-    roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]  # the user site: python_record keeps it
-    allowed = roots + [str(Path(p).resolve()) for p in roots]
+    roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]
+    allowed = roots + [str(Path(p).resolve()) for p in roots] + ["/dev/null"]  # the probe's stderr goes there
     forbidden = {str(CHECKOUT), str(out), os.getcwd(), str(Path(os.environ.get("TMPDIR", "/tmp")).resolve())}
     # a folder that holds the Python installation itself (a virtual environment under /tmp) is no leak
     forbidden = {f for f in forbidden if not any(a.startswith(f + "/") or a == f for a in allowed)}
@@ -464,4 +465,5 @@ def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory)
                     found[f"{fmu.name}:{name}"] = paths
                     assert all(any(p.startswith(a) for a in allowed) for p in paths), (name, paths)
                     assert not [s for s in text for f in forbidden if f in s], (name, forbidden)
-    assert len(found) == 2 * len(fmus) and any(found.values())  # each FMU's loader and bridge, some path named
+    # each FMU's loader and its bridge for every Python found, some path named
+    assert len(found) == (1 + len(bridge.pythons())) * len(fmus) and any(found.values())

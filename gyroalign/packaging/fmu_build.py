@@ -7,7 +7,8 @@
    unique to each build and copy, see fmi2_bridge.c);
 2. pythonfmu's builder builds the FMU (state handling and serialisation on);
 3. the modelDescription is rewritten from the core's PORTS (gyroalign.packaging.model_description);
-4. linux64: our loader + bridge replace pythonfmu's binary (gyroalign.packaging.bridge); the win64
+4. linux64: our loader and a bridge per CPython version found replace pythonfmu's binary
+   (gyroalign.packaging.bridge); the win64
    binary is pythonfmu's, unchanged (pythonfmu 0.7.0 ships no darwin64 binary);
 5. the FMU records the hash of the sources it was built from (``source_hash``), so that
    ``validate`` can tell a stale FMU; the FMU is rezipped.
@@ -82,15 +83,15 @@ BUILD_RECORD = "resources/gyroalign_build.json"  # {"sources": source_hash} insi
 
 def source_hash(name: str, src_root: Path = COMPONENTS_DIR) -> str:
     """SHA-256 of everything an FMU of ``name`` is built from: its package files, the slave
-    script template, this build module, the bridge sources, pythonfmu's version and the Python
-    recorded for the bridge. Equal hashes: the FMU runs the current code."""
+    script template, this build module, the bridge sources, pythonfmu's version, the Python
+    recorded for the loader and those the bridges are compiled for. Equal hashes: the FMU runs the current code."""
     h = hashlib.sha256()
     parts = [(f"{sub}/{f.name}", f.read_bytes()) for sub, f in package_files(name, src_root)]
     parts += [(f.name, f.read_bytes()) for f in sorted(bridge.SHIM_DIR.glob("*.[ch]"))]
     builders = [Path(__file__), Path(bridge.__file__), Path(sys.modules[fix_model_description.__module__].__file__)]
     parts += [(f.name, f.read_bytes()) for f in builders]
     parts += [("slave", SLAVE_SCRIPT.encode()), ("pythonfmu", PYTHONFMU_VERSION.encode()),
-              ("python", json.dumps(bridge.python_record()).encode())]
+              ("python", json.dumps([bridge.python_record(), *bridge.pythons()]).encode())]
     for label, data in parts:
         h.update(label.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
     return h.hexdigest()

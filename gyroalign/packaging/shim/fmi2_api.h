@@ -109,6 +109,15 @@ typedef struct {
     void (*fmi2FreeInstance)(fmi2Component c);
     FMI2_INSTANCE_FUNCTIONS(BRIDGE_MEMBER)
 } BridgeFunctions;
+/* what the loader hands the bridge (its strings live as long as the loader, which hands them over on
+ * every load): the FMU it serves, so that one bridge per Python serves every FMU, and the Python to start
+ * in a host that runs none (home and import path: the installation's own folders) */
+typedef struct {
+    const char *model_identifier, *guid, *package, *slave_module;
+    const char *python_home;        /* "" when the host already runs a Python */
+    const char *const *python_path; /* NULL-terminated */
+} BridgeConfig;
+/* the bridge's entry: const BridgeFunctions *gyroalign_bridge_functions(const BridgeConfig *) */
 #define BRIDGE_ENTRY "gyroalign_bridge_functions"
 
 #endif

@@ -16,16 +16,23 @@
  *   - each get/set enters Python (1.4-1.9 us a call).
  *
  * Design:
+ *   One bridge is compiled per supported CPython version and serves every
+ *   FMU: the loader passes the FMU's identifiers and the Python to start at
+ *   run time (BridgeConfig).
  *   Interpreter: a running one (Python hosts) is used as it is. Otherwise one
  *   is started, isolated from the host's environment (PyConfig isolated: no
- *   PYTHONHOME/PYTHONPATH, no user site), with the home and sys.path recorded
- *   at build time (only the Python installation's own folders), no signal
+ *   PYTHONHOME/PYTHONPATH, no user site), with the home and import path the
+ *   loader found (only the Python installation's own folders), no signal
  *   handlers; and it is never finalised: numpy cannot be re-initialised in one
  *   process, and finalising at exit is what crashed the stock binary. Once the
  *   interpreter is gone (a host's Py_FinalizeEx, the exit of a Python host),
  *   nothing touches Python: fmi2FreeInstance and fmi2FreeFMUstate free the C
- *   side, every other call is fmi2Error with a message. A fork is prepared as
- *   os.fork does (atfork handlers), so the child can use the FMU.
+ *   side, every other call is fmi2Error with a message; an instance made in an
+ *   interpreter that was finalised stays refused after the host starts a new
+ *   one (interpreter_cell). A host that embeds Python and starts it after the
+ *   FMU did must take the GIL (PyGILState_Ensure) before running Python code:
+ *   Py_Initialize then does nothing, and the thread holds no GIL. A fork is
+ *   prepared as os.fork does (atfork handlers), so the child can use the FMU.
  *   Code: the slave and its package are imported from this FMU copy's
  *   resources folder by file location, under module names unique to the copy
  *   (<package>_<GUID hex>_<hash of the folder>), with nothing added to
@@ -61,6 +68,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <dlfcn.h>
 #include <limits.h>
 #include <math.h>
 #include <pthread.h>
@@ -75,6 +83,8 @@
 
 #define EXPORT __attribute__((visibility("default")))
 #define MAX_DEPTH 8 /* FMI calls nested through the host's logger */
+
+static BridgeConfig cfg; /* the FMU this copy of the bridge serves, and the Python to start (the loader's) */
 
 enum { T_REAL, T_INTEGER, T_BOOLEAN, T_STRING };
 enum { C_PARAMETER, C_INPUT, C_OUTPUT, C_LOCAL };
@@ -104,6 +114,7 @@ typedef struct {
     unsigned char *table; /* per value reference: type | causality << 2 */
     char **names;
     PyObject *strings; /* the UTF-8 bytes handed out by the last fmi2GetString */
+    volatile unsigned char *alive; /* 1 while the interpreter the slave lives in runs (interpreter_cell) */
 } Instance;
 
 typedef struct { /* an FMU state: the slave's pickled state and ours */
@@ -240,7 +251,7 @@ __attribute__((destructor)) static void forget_registry(void)
 static void stray(const char *fn, const void *handle, const char *what)
 {
     fprintf(stderr, "FMU %s: %s: %p is not a live %s of this FMU (freed, never created, or another FMU's): "
-            "fmi2Error\n", GA_MODEL_IDENTIFIER, fn, handle, what);
+            "fmi2Error\n", cfg.model_identifier, fn, handle, what);
 }
 
 /* -- the interpreter -------------------------------------------------------------- */
@@ -267,8 +278,12 @@ static void start_python(void)
     config.install_signal_handlers = 0;
     config.site_import = 0; /* the recorded sys.path already holds what site added at build time */
     config.module_search_paths_set = 1;
-    PyStatus st = PyConfig_SetBytesString(&config, &config.home, GA_PYTHON_HOME);
-    for (const char *const *p = GA_PYTHON_PATH; *p && !PyStatus_Exception(st); p++) {
+    if (!cfg.python_home || !cfg.python_home[0]) {
+        snprintf(python_failure, sizeof python_failure, "no Python runs in the host and none was chosen to start");
+        return;
+    }
+    PyStatus st = PyConfig_SetBytesString(&config, &config.home, cfg.python_home);
+    for (const char *const *p = cfg.python_path; p && *p && !PyStatus_Exception(st); p++) {
         wchar_t *w = Py_DecodeLocale(*p, NULL);
         st = w ? PyWideStringList_Append(&config.module_search_paths, w) : PyStatus_NoMemory();
         PyMem_RawFree(w);
@@ -277,7 +292,7 @@ static void start_python(void)
         st = Py_InitializeFromConfig(&config);
     PyConfig_Clear(&config);
     if (PyStatus_Exception(st)) {
-        snprintf(python_failure, sizeof python_failure, "starting Python (home %s) failed in %s: %s", GA_PYTHON_HOME,
+        snprintf(python_failure, sizeof python_failure, "starting Python (home %s) failed in %s: %s", cfg.python_home,
                  st.func ? st.func : "?", st.err_msg ? st.err_msg : "?");
         return;
     }
@@ -288,13 +303,13 @@ static void start_python(void)
  * no other thread is inside Python), Python's own before/after-fork work runs, and the registry lock is
  * held across (taken after the GIL: a thread holding the registry lock never waits for the GIL). The
  * child can then use the FMU. */
-static const char *python_unusable(void);
+static const char *python_unusable(const Instance *x);
 static PyGILState_STATE fork_gil;
 static int fork_took_gil;
 
 static void before_fork(void)
 {
-    fork_took_gil = Py_IsInitialized() && !python_unusable() && !PyGILState_Check();
+    fork_took_gil = Py_IsInitialized() && !python_unusable(NULL) && !PyGILState_Check();
     if (fork_took_gil) {
         fork_gil = PyGILState_Ensure();
         PyOS_BeforeFork();
@@ -323,9 +338,49 @@ static void after_fork_child(void)
 static pthread_once_t fork_once = PTHREAD_ONCE_INIT;
 static void watch_fork(void) { pthread_atfork(before_fork, after_fork_parent, after_fork_child); }
 
-/* why Python cannot be entered now, or NULL */
-static const char *python_unusable(void)
+/* The liveness cell of the running interpreter (GIL held): 1 until that interpreter's Py_FinalizeEx
+ * ends, then 0 for ever, so that an instance made in it is refused even after a host re-initialises
+ * Python (a new interpreter, a new cell). One cell per interpreter, kept in its dict for extensions
+ * (a capsule without destructor) and shared by every FMU; the copy of the bridge that makes it registers
+ * the Py_AtExit function that clears it and is kept loaded (RTLD_NODELETE), so that function is never
+ * unloaded. NULL (no check) if it cannot be made. */
+static volatile unsigned char *current_cell; /* the cell the Py_AtExit function of this copy clears */
+static void interpreter_gone(void)
 {
+    if (current_cell)
+        *current_cell = 0;
+}
+
+static volatile unsigned char *interpreter_cell(void)
+{
+    static const char key[] = "gyroalign_fmu_interpreter_alive";
+    PyObject *store = PyInterpreterState_GetDict(PyInterpreterState_Get());
+    PyObject *capsule = store ? PyDict_GetItemString(store, key) : NULL;
+    if (capsule)
+        return PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+    Dl_info self;
+    unsigned char *cell = malloc(1);
+    if (!store || !cell || !dladdr((void *)interpreter_gone, &self) || !self.dli_fname ||
+        !dlopen(self.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE) || Py_AtExit(interpreter_gone)) {
+        free(cell);
+        return NULL;
+    }
+    *cell = 1;
+    current_cell = cell;
+    /* the capsule's name is copied out of this (never unloaded) copy's static key: any copy can read it */
+    capsule = PyCapsule_New(cell, key, NULL);
+    if (!capsule || PyDict_SetItemString(store, key, capsule) < 0)
+        PyErr_Clear();
+    Py_XDECREF(capsule);
+    return cell; /* leaked on purpose: instances of a finalised interpreter keep reading it */
+}
+
+/* why Python cannot be entered now (for instance ``x``, or any if NULL), or NULL */
+static const char *python_unusable(const Instance *x)
+{
+    if (x && x->alive && !*x->alive)
+        return "the Python interpreter this instance was made in has been finalised (Py_FinalizeEx), even if the "
+               "host started a new one: the instance can only be freed";
     if (!Py_IsInitialized())
         return "the host has finalised Python (Py_FinalizeEx): the instance can only be freed";
 #if PY_VERSION_HEX >= 0x030D0000
@@ -383,7 +438,7 @@ static Instance *enter(Call *k, fmi2Component c, const char *fn)
     pthread_mutex_unlock(&registry_lock);
     if (busy) {
         fprintf(stderr, "FMU %s: %s: instance %p is in a call on another thread (one call at a time per "
-                "instance): fmi2Error\n", GA_MODEL_IDENTIFIER, fn, c);
+                "instance): fmi2Error\n", cfg.model_identifier, fn, c);
         return NULL;
     }
     if (!x) {
@@ -422,10 +477,10 @@ static fmi2Status refused_entry(Instance *x, const char *fn)
 {
     if (depth > MAX_DEPTH) {
         fprintf(stderr, "FMU %s: %s: more than %d FMI calls nested through the logger: fmi2Error\n",
-                GA_MODEL_IDENTIFIER, fn, MAX_DEPTH);
+                cfg.model_identifier, fn, MAX_DEPTH);
         return fmi2Error;
     }
-    const char *why = python_unusable();
+    const char *why = python_unusable(x);
     return why ? say(x, fmi2Error, "%s: %s: %s", x->name, fn, why) : fmi2OK;
 }
 
@@ -557,13 +612,15 @@ static void drain(Instance *x)
 /* construct the slave and take its values buffer, table, names and log queue; GIL held */
 static fmi2Status bind(Instance *x)
 {
+    if (!x->alive)
+        x->alive = interpreter_cell();
     PyObject *load = loader_function("load");
     if (!load)
         return python_error(x, "the FMU's module loader");
-    PyObject *cls = PyObject_CallFunction(load, "(NsssS)", PyUnicode_DecodeFSDefault(x->resources), GA_PACKAGE,
-                                          x->unique, GA_SLAVE_MODULE, PyUnicode_FromString(GA_MODEL_IDENTIFIER));
+    PyObject *cls = PyObject_CallFunction(load, "(Nssss)", PyUnicode_DecodeFSDefault(x->resources), cfg.package,
+                                          x->unique, cfg.slave_module, cfg.model_identifier);
     if (!cls)
-        return python_error(x, "importing " GA_SLAVE_MODULE " from the resources folder");
+        return python_error(x, "importing the slave from the resources folder");
     x->loaded = 1;
     PyObject *args = PyTuple_New(0);
     PyObject *kw = Py_BuildValue("{s:N,s:N,s:O}", "instance_name",
@@ -720,9 +777,9 @@ static char *resource_path(Instance *x, const char *uri)
     char *slave = NULL;
     if (!(real = realpath(decoded, NULL)) || stat(real, &st) || !S_ISDIR(st.st_mode))
         say(x, fmi2Error, "%s: fmuResourceLocation '%s': no such folder %s", x->name, uri, decoded);
-    else if (asprintf(&slave, "%s/%s.py", real, GA_SLAVE_MODULE) < 0 || stat(slave, &st))
+    else if (asprintf(&slave, "%s/%s.py", real, cfg.slave_module) < 0 || stat(slave, &st))
         say(x, fmi2Error, "%s: fmuResourceLocation '%s': the folder %s has no %s.py (not this FMU's resources)",
-            x->name, uri, real, GA_SLAVE_MODULE);
+            x->name, uri, real, cfg.slave_module);
     else {
         free(slave);
         free(decoded);
@@ -739,7 +796,7 @@ static char *unique_name(const char *resources)
 {
     char hex[64] = "";
     size_t k = 0;
-    for (const char *g = GA_GUID; *g && k + 1 < sizeof hex; g++)
+    for (const char *g = cfg.guid; *g && k + 1 < sizeof hex; g++)
         if ((*g >= '0' && *g <= '9') || (*g >= 'a' && *g <= 'f') || (*g >= 'A' && *g <= 'F'))
             hex[k++] = *g;
     hex[k] = '\0';
@@ -747,7 +804,7 @@ static char *unique_name(const char *resources)
     for (const unsigned char *p = (const unsigned char *)resources; *p; p++)
         h = (h ^ *p) * 1099511628211ull;
     char *out = NULL;
-    return asprintf(&out, "%s_%s_%016llx", GA_PACKAGE, hex, (unsigned long long)h) < 0 ? NULL : out;
+    return asprintf(&out, "%s_%s_%016llx", cfg.package, hex, (unsigned long long)h) < 0 ? NULL : out;
 }
 
 /* free ``x`` and the FMU states it owns (their Python objects only while Python can be entered) */
@@ -766,7 +823,7 @@ static void destroy(Instance *x)
             slots[i] = (Slot){.gen = slots[i].gen};
         }
     pthread_mutex_unlock(&registry_lock);
-    if ((x->slave || x->v || x->loaded || n) && !python_unusable()) {
+    if ((x->slave || x->v || x->loaded || n) && !python_unusable(x)) {
         PyGILState_STATE g = PyGILState_Ensure();
         unbind(x);
         for (size_t i = 0; i < n; i++)
@@ -789,9 +846,9 @@ static void *create(Instance *x, fmi2Type fmuType, fmi2String guid, fmi2String r
         say(x, fmi2Error, "%s: this FMU supports co-simulation only (fmuType %d)", x->name, (int)fmuType);
         return NULL;
     }
-    if (!guid || strcmp(guid, GA_GUID)) {
+    if (!guid || strcmp(guid, cfg.guid)) {
         say(x, fmi2Error, "%s: GUID %s does not match the FMU's %s (modelDescription.xml from another build?)",
-            x->name, guid ? guid : "(null)", GA_GUID);
+            x->name, guid ? guid : "(null)", cfg.guid);
         return NULL;
     }
     if (!resources) {
@@ -828,7 +885,7 @@ static void *create(Instance *x, fmi2Type fmuType, fmi2String guid, fmi2String r
 static fmi2Component instantiate FMI2_INSTANTIATE_PARAMS
 {
     if (!functions) {
-        fprintf(stderr, "FMU %s: fmi2Instantiate: NULL callback functions: fmi2Error\n", GA_MODEL_IDENTIFIER);
+        fprintf(stderr, "FMU %s: fmi2Instantiate: NULL callback functions: fmi2Error\n", cfg.model_identifier);
         return NULL;
     }
     pthread_once(&fork_once, watch_fork);
@@ -1216,7 +1273,7 @@ static fmi2Status impl_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
     if (!snap)
         return say(x, fmi2Error, "%s: fmi2FreeFMUstate: %p is not a live FMU state of this FMU (freed twice?)",
                    x->name, *state);
-    if (!python_unusable()) {
+    if (!python_unusable(snap->owner)) {
         PyGILState_STATE g = python_enter();
         Py_CLEAR(snap->slave);
         PyGILState_Release(g);
@@ -1351,4 +1408,8 @@ static const BridgeFunctions functions_table = {
     FMI2_INSTANCE_FUNCTIONS(ENTRY)
 };
 
-EXPORT const BridgeFunctions *gyroalign_bridge_functions(void) { return &functions_table; }
+EXPORT const BridgeFunctions *gyroalign_bridge_functions(const BridgeConfig *config)
+{
+    cfg = *config;
+    return &functions_table;
+}
