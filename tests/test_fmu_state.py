@@ -23,7 +23,7 @@ from gyroalign_components.common.fmu_adapter import ERROR, OK, STATE_MAGIC, Core
 from gyroalign_components.fuzzy_ekf.core import FuzzyEKF
 from gyroalign_components.gyro.core import Gyro
 
-BRIDGE_HEADER = 4 + 4 + 8 + 8  # the bridge's serialised header: "GAFS", int32 state, start, time
+BRIDGE_HEADER = 4  # the bridge's serialised header: "GAFS" (the FMI state is the payload's)
 
 
 def _slave(core, name="g", params=None):
@@ -219,6 +219,30 @@ def test_bridge_refuses_bad_serialised_states(gyro_fmu, tmp_path):
     finally:
         a.free()
         twin.free()
+
+
+def test_the_bridge_takes_the_fmi_state_from_the_checked_payload(gyro_fmu):
+    """The serialised state's FMI state and clock are the payload's, checked by the slave: a step-complete
+    state set into a fresh (instantiated) instance lets it step on exactly as the original does; the same
+    state sealed as 'terminated' leaves the instance terminated (doStep refused)."""
+    a, fresh = FmuRunner(gyro_fmu), FmuRunner(gyro_fmu)
+    try:
+        a.initialise()
+        _fmpy_run(a, 0, 20)
+        good = bytes(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
+        header, payload = good[:BRIDGE_HEADER], good[BRIDGE_HEADER:]
+        fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(good))  # fresh: never initialised
+        np.testing.assert_array_equal(_fmpy_run(fresh, 20, 30), _fmpy_run(a, 20, 30))
+        d = _body(payload)
+        assert d["phase"] == 2  # step complete
+        fresh.fmu.setFMUstate(fresh.fmu.deSerializeFMUstate(header + _seal(dict(d, phase=3))))
+        for call in (lambda: fresh.fmu.doStep(currentCommunicationPoint=20 * DT, communicationStepSize=DT),
+                     fresh.fmu.terminate):  # the bridge allows fmi2Terminate in 'step complete' only
+            with pytest.raises(FMICallException):
+                call()
+    finally:
+        a.free()
+        fresh.free()
 
 
 @pytest.mark.parametrize("filt", ["fuzzy_ekf", "bias_kf"])

@@ -239,6 +239,27 @@ def test_calls_after_the_host_finalised_python(host, toy):
     assert "the host has finalised Python" in err
 
 
+def test_calls_after_the_host_finalised_and_restarted_python(host, toy):
+    """The host finalises Python with the instance alive and starts it again: every call on the old
+    instance is fmi2Error naming the finalised interpreter (its objects belong to it), freeing returns."""
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    st, out, err = run(host, toy, "reinit", str(libpython), PYTHONHOME=sys.base_prefix)
+    assert "HOST PYTHON AGAIN" in out
+    before = ("host-python", "initialise", "step", "get-state", "finalize", "host-python-again")
+    assert [st[k] for k in before] == [0] * 6
+    assert [st[k] for k in ("after-step", "after-get-real", "after-get-string", "after-reset")] == [3] * 4
+    assert st["after-free-state"] == 0 and st["after-free"] == 0
+    assert err.count("the Python interpreter this instance was made in has been finalised") == 4
+
+
+def test_a_host_that_runs_python_after_the_fmu_started_it(host, toy):
+    """The FMU started Python in a C host; the host then runs Python code the documented way
+    (Py_Initialize does nothing, PyGILState_Ensure takes the GIL): it runs, and the FMU steps on."""
+    st, out, err = run(host, toy, "python-after")
+    assert "HOST PYTHON 3." in out
+    assert [st[k] for k in ("initialise", "step", "host-python", "step-after")] == [0] * 4
+
+
 def test_any_byte_string_is_a_name_and_messages_keep_their_reason(host, toy):
     """A Latin-1 name instantiates and runs; with a 100 kB name the bridge's message still says why."""
     st, out, err = run(host, toy, "names")

@@ -18,6 +18,9 @@
  *   double-free   fmi2FreeInstance twice, then calls on the freed and on made-up handles
  *   reset-fail    fmi2Reset while the file ARG exists (the toy's constructor then fails), calls after it
  *   finalize      the host embeds Python (libpython ARG), finalises it, then calls and frees
+ *   reinit        the same, but the host starts Python again before the calls on the old instance
+ *   python-after  the FMU starts Python; then the host runs Python code (Py_Initialize, which does
+ *                 nothing then, and PyGILState_Ensure around PyRun_SimpleString) and steps again
  *   chdir         after dlopen of a relative LIB, chdir to ARG (holding a planted bridge), instantiate
  *   names         a Latin-1 instance name and a 100 kB one
  *   integer-range fmi2GetInteger of a stored value outside the 32-bit range (the toy's count, gain = 7)
@@ -450,7 +453,9 @@ static void case_reset_fail(const char *flag)
     F.free_instance(c);
 }
 
-static void case_finalize(const char *libpython)
+/* the host's own Python: initialise, finalise and the calls on an instance it outlives (``again``: the
+ * host starts a new interpreter first) */
+static void outlive_python(const char *libpython, int again)
 {
     void *py = dlopen(libpython, RTLD_NOW | RTLD_GLOBAL);
     if (!py) {
@@ -470,6 +475,10 @@ static void case_finalize(const char *libpython)
     State s = NULL;
     show("get-state", F.get_state(c, &s));
     show("finalize", finalize());
+    if (again) {
+        initialize();
+        show("host-python-again", run("import sys; sys.stdout.write('HOST PYTHON AGAIN\\n'); sys.stdout.flush()"));
+    }
     double v;
     const char *m;
     show("after-step", F.do_step(c, 0.01, 0.01, 1));
@@ -479,7 +488,35 @@ static void case_finalize(const char *libpython)
     show("after-free-state", F.free_state(c, &s));
     F.free_instance(c);
     show("after-free", 0);
-    show("after-instantiate", F.instantiate("late", 1, guid, resources, &cb, 0, 0) != NULL);
+    if (!again)
+        show("after-instantiate", F.instantiate("late", 1, guid, resources, &cb, 0, 0) != NULL);
+}
+
+static void case_finalize(const char *libpython) { outlive_python(libpython, 0); }
+
+static void case_reinit(const char *libpython) { outlive_python(libpython, 1); }
+
+static void case_python_after(void)
+{
+    Callbacks cb = callbacks(plain_logger);
+    Component c = make("starts-python", &cb);
+    show("initialise", initialise(c, 2.0));
+    show("step", F.do_step(c, 0.0, 0.01, 1));
+    void (*initialize)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "Py_Initialize");
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    int (*run)(const char *) = (int (*)(const char *))dlsym(RTLD_DEFAULT, "PyRun_SimpleString");
+    if (!initialize || !ensure || !release || !run) {
+        fprintf(stderr, "HOST: no libpython in the process after the FMU started\n");
+        exit(2);
+    }
+    initialize();
+    int g = ensure();
+    show("host-python", run("import sys; sys.stdout.write('HOST PYTHON %s\\n' % sys.version.split()[0]); "
+                            "sys.stdout.flush()"));
+    release(g);
+    show("step-after", F.do_step(c, 0.01, 0.01, 1));
+    F.free_instance(c);
 }
 
 static void case_chdir(const char *where)
@@ -663,11 +700,12 @@ int main(int argc, char **argv)
                  {"same-instance-threads", case_same_instance_threads},
                  {"null-arrays", case_null_arrays}, {"double-free", case_double_free},
                  {"names", case_names},             {"integer-range", case_integer_range},
-                 {"deserialize", case_deserialize}};
+                 {"deserialize", case_deserialize}, {"python-after", case_python_after}};
     static const struct {
         const char *name;
         void (*run)(const char *);
-    } with_arg[] = {{"reset-fail", case_reset_fail}, {"finalize", case_finalize}, {"chdir", case_chdir},
+    } with_arg[] = {{"reset-fail", case_reset_fail}, {"finalize", case_finalize}, {"reinit", case_reinit},
+                    {"chdir", case_chdir},
                     {"fuzz", case_fuzz}};
     for (size_t i = 0; i < sizeof plain / sizeof *plain; i++)
         if (!strcmp(which, plain[i].name)) {

@@ -64,7 +64,9 @@
  *   arguments). A logger may call the FMU again (nesting is limited to
  *   MAX_DEPTH calls). Warnings and worse always; lower ones only with logging
  *   on. No Python exception is left set after a call.
- *   FMU state: the slave's pickled state plus the bridge's state machine state.
+ *   FMU state: the slave's, data only (fmu_adapter.py), which holds the FMI
+ *   state and the clock: after the slave applied a checked state, the bridge
+ *   takes its state machine state and clock from it (adopt_clock).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -117,12 +119,10 @@ typedef struct {
     volatile unsigned char *alive; /* 1 while the interpreter the slave lives in runs (interpreter_cell) */
 } Instance;
 
-typedef struct { /* an FMU state: the slave's pickled state and ours */
+typedef struct { /* an FMU state: the slave's (bytes of data, which hold the FMI state and the clock too) */
     void *handle;
     Instance *owner; /* freed with it */
     PyObject *slave;
-    State state;
-    double start, time;
 } Snapshot;
 
 /* -- messages: collected during a call, handed to the host's logger when it ends ----------- */
@@ -487,7 +487,9 @@ static fmi2Status refused_entry(Instance *x, const char *fn)
 /* -- the slave -------------------------------------------------------------------- */
 /* load: the slave class of the FMU copy in ``resources``: its package and the slave script executed
  * from their files under the unique name (registered in sys.modules, which relative imports need; a
- * failed import leaves none of them there); nothing is added to sys.path. Each successful load counts
+ * failed import leaves none of them there); nothing is added to sys.path. A host without pythonfmu
+ * gets the copy's own (resources/pythonfmu) lent as ``pythonfmu`` while the package is imported, and
+ * removed from sys.modules after (the package keeps what it imported from it). Each successful load counts
  * a user of the copy until its release; the modules of a copy without users whose folder is gone (fmpy
  * deletes each extracted copy) are dropped at the next load, so repeated runs keep no dead copies. */
 static const char LOADER[] =
@@ -509,13 +511,20 @@ static const char LOADER[] =
     "            _drop(u)\n"
     "    mod = sys.modules.get(unique + '._slave')\n"
     "    if mod is None:\n"
+    "        lend = 'pythonfmu' not in sys.modules and importlib.util.find_spec('pythonfmu') is None\n"
     "        try:\n"
+    "            if lend:\n"
+    "                fmu = os.path.join(resources, 'pythonfmu')\n"
+    "                _exec('pythonfmu', os.path.join(fmu, '__init__.py'), [fmu])\n"
     "            root = os.path.join(resources, package)\n"
     "            _exec(unique, os.path.join(root, '__init__.py'), [root])\n"
     "            mod = _exec(unique + '._slave', os.path.join(resources, slave + '.py'), None)\n"
     "        except BaseException:\n"
     "            _drop(unique)\n"
     "            raise\n"
+    "        finally:\n"
+    "            if lend:\n"
+    "                _drop('pythonfmu')\n"
     "    found = getattr(mod, cls)\n"
     "    _users.setdefault(unique, [resources, 0])[1] += 1\n"
     "    return found\n"
@@ -1184,12 +1193,11 @@ static Snapshot *snapshot_of(Instance *x, fmi2FMUstate handle, const char *fn)
 }
 
 /* register a new FMU state of ``x`` holding ``slave`` (a new reference, released on failure); its handle */
-static fmi2FMUstate new_snapshot(Instance *x, PyObject *slave, State state, double start, double time,
-                                 const char *fn)
+static fmi2FMUstate new_snapshot(Instance *x, PyObject *slave, const char *fn)
 {
     Snapshot *snap = calloc(1, sizeof *snap);
     if (snap) {
-        *snap = (Snapshot){.owner = x, .slave = slave, .state = state, .start = start, .time = time};
+        *snap = (Snapshot){.owner = x, .slave = slave};
         pthread_mutex_lock(&registry_lock);
         snap->handle = enrol(snap, K_STATE);
         pthread_mutex_unlock(&registry_lock);
@@ -1223,13 +1231,10 @@ static fmi2Status impl_fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
         s = say(x, fmi2Error, "%s: fmi2GetFMUstate failed (see the previous message)", x->name);
         Py_CLEAR(b);
     }
-    if (s == fmi2OK && old) {
+    if (s == fmi2OK && old)
         Py_XSETREF(old->slave, b);
-        old->state = x->state;
-        old->start = x->start;
-        old->time = x->time;
-    } else if (s == fmi2OK) {
-        fmi2FMUstate h = new_snapshot(x, b, x->state, x->start, x->time, "fmi2GetFMUstate");
+    else if (s == fmi2OK) {
+        fmi2FMUstate h = new_snapshot(x, b, "fmi2GetFMUstate");
         if (h)
             *state = h;
         else
@@ -1237,6 +1242,30 @@ static fmi2Status impl_fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
     }
     drain(x);
     python_leave(x, g);
+    return s;
+}
+
+/* the FMI state and clock the slave holds after it applied a checked state (its _phase, _t0, _t: the
+ * bridge's state codes) as the bridge's; GIL held */
+static fmi2Status adopt_clock(Instance *x)
+{
+    PyObject *phase = PyObject_GetAttrString(x->slave, "_phase"), *t0 = PyObject_GetAttrString(x->slave, "_t0"),
+             *t = PyObject_GetAttrString(x->slave, "_t");
+    long k = phase ? PyLong_AsLong(phase) : -1;
+    double start = t0 ? PyFloat_AsDouble(t0) : NAN, time = t ? PyFloat_AsDouble(t) : NAN;
+    fmi2Status s = fmi2OK;
+    if (PyErr_Occurred())
+        s = python_error(x, "the slave's _phase, _t0, _t");
+    else if (k < S_INSTANTIATED || k > S_ERROR)
+        s = say(x, fmi2Error, "%s: fmi2SetFMUstate: the slave's FMI state %ld is not one of the bridge's", x->name, k);
+    else {
+        x->state = (State)k;
+        x->start = start;
+        x->time = time;
+    }
+    Py_XDECREF(phase);
+    Py_XDECREF(t0);
+    Py_XDECREF(t);
     return s;
 }
 
@@ -1249,12 +1278,9 @@ static fmi2Status impl_fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
         return s;
     PyGILState_STATE g = python_enter();
     s = call(x, "_set_fmu_state", PyTuple_Pack(1, snap->slave));
+    if (s <= fmi2Warning)
+        s = adopt_clock(x);
     python_leave(x, g);
-    if (s <= fmi2Warning) {
-        x->state = snap->state;
-        x->start = snap->start;
-        x->time = snap->time;
-    }
     return s;
 }
 
@@ -1283,8 +1309,8 @@ static fmi2Status impl_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
     return fmi2OK;
 }
 
-/* serialised: "GAFS" | int32 state | double start | double time | the slave's bytes */
-#define HEADER (4 + 4 + 8 + 8)
+/* serialised: "GAFS" | the slave's bytes (which hold the FMI state and the clock, checked when set) */
+#define HEADER 4
 static fmi2Status impl_fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
     INSTANCE;
@@ -1306,11 +1332,7 @@ static fmi2Status impl_fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state
     Snapshot *snap = snapshot_of(x, state, "fmi2SerializeFMUstate");
     if (!b || size < need)
         return say(x, fmi2Error, "%s: fmi2SerializeFMUstate: buffer of %zu bytes, need %zu", x->name, size, need);
-    int32_t st = (int32_t)snap->state;
     memcpy(b, "GAFS", 4);
-    memcpy(b + 4, &st, 4);
-    memcpy(b + 8, &snap->start, 8);
-    memcpy(b + 16, &snap->time, 8);
     memcpy(b + HEADER, PyBytes_AS_STRING(snap->slave), need - HEADER);
     return fmi2OK;
 }
@@ -1319,24 +1341,17 @@ static fmi2Status impl_fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b
                                                fmi2FMUstate *state)
 {
     INSTANCE;
-    int32_t st;
     if (!b || !state || size < HEADER || memcmp(b, "GAFS", 4))
         return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: not a serialised state of this FMU", x->name);
     if (size - HEADER > (size_t)PY_SSIZE_T_MAX)
         return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: size %zu is larger than any state", x->name, size);
-    memcpy(&st, b + 4, 4);
-    if (st < S_INSTANTIATED || st > S_ERROR)
-        return say(x, fmi2Error, "%s: fmi2DeSerializeFMUstate: corrupt state", x->name);
-    double start, time;
-    memcpy(&start, b + 8, 8);
-    memcpy(&time, b + 16, 8);
     PyGILState_STATE g = python_enter();
     PyObject *slave = PyBytes_FromStringAndSize(b + HEADER, (Py_ssize_t)(size - HEADER));
     fmi2Status s = fmi2OK;
     if (!slave)
         s = python_error(x, "fmi2DeSerializeFMUstate");
     else {
-        fmi2FMUstate h = new_snapshot(x, slave, (State)st, start, time, "fmi2DeSerializeFMUstate");
+        fmi2FMUstate h = new_snapshot(x, slave, "fmi2DeSerializeFMUstate");
         if (h)
             *state = h;
         else
