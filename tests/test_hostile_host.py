@@ -206,12 +206,15 @@ def test_null_arrays_are_errors(host, toy):
 
 def test_freed_unknown_and_stale_handles_are_errors(host, toy):
     """A second free, calls on a freed instance (also after its slot is reused), made-up handles and
-    states: fmi2Error with a message, never a use after free."""
+    states: fmi2Error with a message, never a use after free. An FMU state passed to fmi2FreeFMUstate
+    by value (fmusim 0.0.39's --final-fmu-state-file does): freed with a warning, never read through."""
     st, out, err = run(host, toy, "double-free")
     ok = {"free-state", "free-state-null", "alive-get"}
+    assert st.pop("free-state-by-value") == 0, st  # done as meant, with a warning message
     assert {k for k, v in st.items() if v == 0} == ok, st
     assert all(v == 3 for k, v in st.items() if k not in ok)
     assert "is not a live instance of this FMU" in err and "is not a live FMU state of this FMU" in err
+    assert "fmi2FreeFMUstate was given an FMU state instead of its address (fmi2FMUstate *): freed it" in err
 
 
 def test_calls_after_a_failed_reset(host, toy, tmp_path):

@@ -15,7 +15,8 @@
  *   fork          fork while another thread steps (its logger sleeps 1 ms); the child steps an instance
  *   same-instance-threads  two threads call one instance at once
  *   null-arrays   NULL value and value-reference arrays with n = 1, every getter and setter
- *   double-free   fmi2FreeInstance twice, then calls on the freed and on made-up handles
+ *   double-free   fmi2FreeInstance twice, then calls on the freed and on made-up handles, and an FMU
+ *                 state passed to fmi2FreeFMUstate by value instead of by address
  *   reset-fail    fmi2Reset while the file ARG exists (the toy's constructor then fails), calls after it
  *   finalize      the host embeds Python (libpython ARG), finalises it, then calls and frees
  *   reinit        the same, but the host starts Python again before the calls on the old instance
@@ -418,6 +419,10 @@ static void case_double_free(void)
     show("free-state", F.free_state(d, &t));
     State again = t;
     show("free-state-null", F.free_state(d, &again)); /* t is NULL now: nothing to free */
+    State u = NULL;
+    F.get_state(d, &u);
+    show("free-state-by-value", F.free_state(d, (State *)u)); /* the state, not its address (fmusim 0.0.39) */
+    show("free-state-by-value-again", F.free_state(d, &u));   /* u still names it: freed already */
     show("alive-get", F.get_real(d, &vr_u0, 1, &v));
     F.free_instance(d);
     F.free_instance(NULL);

@@ -1288,7 +1288,15 @@ static fmi2Status impl_fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 static fmi2Status impl_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     INSTANCE;
-    if (!state || !*state)
+    /* a host that passes the state itself instead of its address (fmusim 0.0.39's --final-fmu-state-file
+     * does): a handle is never a valid address, so it is recognised before anything is read through it */
+    pthread_mutex_lock(&registry_lock);
+    int value_given = slot_of(state, K_STATE) != NULL;
+    pthread_mutex_unlock(&registry_lock);
+    fmi2FMUstate given = state;
+    if (value_given)
+        state = &given;
+    else if (!state || !*state)
         return fmi2OK;
     pthread_mutex_lock(&registry_lock);
     Slot *slot = slot_of(*state, K_STATE);
@@ -1306,6 +1314,9 @@ static fmi2Status impl_fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
     }
     free(snap);
     *state = NULL;
+    if (value_given) /* done as meant: a warning message, fmi2OK (a host that stops on a warning still ends well) */
+        say(x, fmi2Warning, "%s: fmi2FreeFMUstate was given an FMU state instead of its address (fmi2FMUstate *): "
+            "freed it", x->name);
     return fmi2OK;
 }
 
