@@ -107,10 +107,14 @@ def test_a_process_whose_calibrations_changed_under_it_refuses_to_build(tmp_path
 
 def test_the_source_hash_is_the_same_however_the_tool_is_started(tmp_path):
     """``python -m gyroalign`` (the working folder first on sys.path) and the ``gyroalign`` script (its bin
-    folder first) record the same Python, so neither sees the other's build as stale."""
+    folder first) record the same Python, so neither sees the other's build as stale; so do its
+    executable's two names (python, python3)."""
     code = "import sys; sys.path.insert(0, sys.argv[1]); from gyroalign.packaging import fmu_build; " \
            "print(fmu_build.source_hash('gyro'))"
-    hashes = {subprocess.run([sys.executable, "-c", code, first], cwd=cwd, capture_output=True, text=True,
+    other_name = Path(sys.executable).with_name("python3" if Path(sys.executable).name != "python3" else "python")
+    exes = [sys.executable] + ([str(other_name)] if other_name.exists() else [])  # python or python3: the same
+    hashes = {subprocess.run([exe, "-c", code, first], cwd=cwd, capture_output=True, text=True,
                              check=True).stdout for first, cwd in ((str(tmp_path), tmp_path),
-                                                                   (str(Path(sys.executable).parent), "/"))}
+                                                                   (str(Path(sys.executable).parent), "/"))
+              for exe in exes}
     assert len(hashes) == 1

@@ -84,19 +84,47 @@ print('%d.%d' % sys.version_info[:2], lib, sys.base_prefix, p['include'], numpy,
 """
 
 
+def _probe_command(executable: str, numpy: bool = False) -> list[str]:
+    return [executable, "-I", "-c", PROBE, *(["numpy"] if numpy else [])]
+
+
+def _parse(executable: str, returncode: int, stdout: str) -> dict | None:
+    lines = stdout.split("\n")[:-1]
+    if returncode != 0 or len(lines) < 5:
+        return None
+    return {"version": lines[0], "library": lines[1], "home": lines[2], "include": lines[3], "numpy": lines[4],
+            "path": lines[5:], "executable": executable}
+
+
 def probe(executable: str, numpy: bool = False) -> dict | None:
     """What ``PROBE`` prints for the python ``executable`` ({version, library, home, include, numpy, path,
     executable}), or None if it cannot be run."""
     try:
-        run = subprocess.run([executable, "-I", "-c", PROBE, *(["numpy"] if numpy else [])], capture_output=True,
-                             text=True, timeout=60)
+        run = subprocess.run(_probe_command(executable, numpy), capture_output=True, text=True, timeout=60)
     except (OSError, subprocess.TimeoutExpired):
         return None
-    lines = run.stdout.split("\n")[:-1]
-    if run.returncode != 0 or len(lines) < 5:
-        return None
-    return {"version": lines[0], "library": lines[1], "home": lines[2], "include": lines[3], "numpy": lines[4],
-            "path": lines[5:], "executable": executable}
+    return _parse(executable, run.returncode, run.stdout)
+
+
+def _probe_all(executables: list[str]) -> list[dict | None]:
+    """``probe`` of each executable, all run at once."""
+    procs = []
+    for exe in executables:
+        try:
+            procs.append(subprocess.Popen(_probe_command(exe), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                          text=True))
+        except OSError:
+            procs.append(None)
+    out = []
+    for exe, proc in zip(executables, procs):
+        try:
+            stdout = proc.communicate(timeout=60)[0] if proc else ""
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            stdout = ""
+        out.append(_parse(exe, proc.returncode if proc else 1, stdout))
+    return out
 
 
 @functools.cache
@@ -111,7 +139,7 @@ def python_record() -> dict:
 def _candidates() -> list[str]:
     """Python executables to ask: this one, the pythons on PATH, pyenv's versions, /usr/bin's."""
     names = ["python3", "python", *(f"python{a}.{b}" for a, b in SUPPORTED)]
-    found = [sys.executable]
+    found = []
     for folder in os.environ.get("PATH", "").split(os.pathsep):
         found += [str(Path(folder) / n) for n in names]
     pyenv = Path(os.environ.get("PYENV_ROOT") or Path.home() / ".pyenv") / "versions"
@@ -124,14 +152,13 @@ def _candidates() -> list[str]:
 def pythons() -> tuple[dict, ...]:
     """One Python per supported version found on this machine with Python.h and a shared libpython (the
     build's own for its version), by version: what the bridges are compiled against."""
-    by_version: dict[str, dict] = {}
-    seen = set()
+    others, seen = [], {os.path.realpath(sys.executable)}
     for exe in _candidates():
-        real = os.path.realpath(exe)
-        if real in seen and exe != sys.executable:
-            continue
-        seen.add(real)
-        rec = python_record() if exe == sys.executable else probe(exe)
+        if os.path.realpath(exe) not in seen:
+            seen.add(os.path.realpath(exe))
+            others.append(exe)
+    by_version: dict[str, dict] = {}
+    for rec in (python_record(), *_probe_all(others)):
         if (rec is None or rec["version"] in by_version or tuple(map(int, rec["version"].split("."))) not in SUPPORTED
                 or not rec["library"] or not (Path(rec["include"]) / "Python.h").is_file()):
             continue

@@ -91,7 +91,8 @@ def source_hash(name: str, src_root: Path = COMPONENTS_DIR) -> str:
     builders = [Path(__file__), Path(bridge.__file__), Path(sys.modules[fix_model_description.__module__].__file__)]
     parts += [(f.name, f.read_bytes()) for f in builders]
     parts += [("slave", SLAVE_SCRIPT.encode()), ("pythonfmu", PYTHONFMU_VERSION.encode()),
-              ("python", json.dumps([bridge.python_record(), *bridge.pythons()]).encode())]
+              ("python", json.dumps([{k: v for k, v in py.items() if k != "executable"}  # python or python3: the same
+                                   for py in (bridge.python_record(), *bridge.pythons())]).encode())]
     for label, data in parts:
         h.update(label.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
     return h.hexdigest()
