@@ -199,7 +199,10 @@ static void forget(Probe *p)
 {
     free(p->output);
     free(p->fields);
+    *p = (Probe){0};
 }
+
+static Probe chosen; /* the Python found for a C host (choose_python) */
 
 /* the reason ``p`` cannot serve this FMU in a process that has ``loaded`` ("" for none), or NULL */
 static char *refusal(const Probe *p, const char *loaded)
@@ -243,8 +246,9 @@ static const char *choose_python(const char *loaded, char *bridge_file, size_t s
                 why = append(NULL, "cannot load its libpython %s: %s", p.library, dlerror());
             if (!why) {
                 bridge_of(p.version, bridge_file, size);
-                config.python_home = strdup(p.home);
-                config.python_path = p.path; /* kept for the process's life, like the interpreter */
+                chosen = p; /* its strings are the config's, kept while this library is loaded */
+                config.python_home = chosen.home;
+                config.python_path = chosen.path;
                 free(tried);
                 free(exe);
                 return bridge_file;
@@ -335,6 +339,9 @@ __attribute__((destructor)) static void unload(void)
     bridge_lib = NULL;
     free(load_error);
     load_error = NULL;
+    config.python_home = "";
+    config.python_path = NULL;
+    forget(&chosen);
 }
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
