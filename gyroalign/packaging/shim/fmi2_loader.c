@@ -283,10 +283,14 @@ static const char *find_python(char *bridge_file, size_t size)
     if (!running())
         return choose_python(mm, bridge_file, size); /* a libpython without an interpreter: its home and path */
     if (!bridge_of(mm, bridge_file, size)[0]) {
+        char *whole = strdup(v); /* the whole version string, on one line */
+        for (char *c = whole; c && *c; c++)
+            *c = *c == '\n' ? ' ' : *c;
         fail("the host runs Python %s: this FMU has no bridge for it (no readable %s_bridge_cp%u%u.so; it was built "
              "with bridges for CPython %s). Run it in one of those, or rebuild the FMU (gyroalign build) on a "
-             "machine that has this Python with its headers and a shared libpython", v, stem, major, minor,
-             GA_BRIDGE_VERSIONS);
+             "machine that has this Python with its headers and a shared libpython", whole ? whole : v, stem, major,
+             minor, GA_BRIDGE_VERSIONS);
+        free(whole);
         return NULL;
     }
     return bridge_file;
