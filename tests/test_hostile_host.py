@@ -206,12 +206,15 @@ def test_null_arrays_are_errors(host, toy):
 
 def test_freed_unknown_and_stale_handles_are_errors(host, toy):
     """A second free, calls on a freed instance (also after its slot is reused), made-up handles and
-    states: fmi2Error with a message, never a use after free."""
+    states: fmi2Error with a message, never a use after free. An FMU state passed to fmi2FreeFMUstate
+    by value (fmusim 0.0.39's --final-fmu-state-file does): freed with a warning, never read through."""
     st, out, err = run(host, toy, "double-free")
     ok = {"free-state", "free-state-null", "alive-get"}
+    assert st.pop("free-state-by-value") == 0, st  # done as meant, with a warning message
     assert {k for k, v in st.items() if v == 0} == ok, st
     assert all(v == 3 for k, v in st.items() if k not in ok)
     assert "is not a live instance of this FMU" in err and "is not a live FMU state of this FMU" in err
+    assert "fmi2FreeFMUstate was given an FMU state instead of its address (fmi2FMUstate *): freed it" in err
 
 
 def test_calls_after_a_failed_reset(host, toy, tmp_path):
@@ -237,6 +240,27 @@ def test_calls_after_the_host_finalised_python(host, toy):
     assert [st[k] for k in ("after-step", "after-get-real", "after-get-string", "after-reset")] == [3] * 4
     assert st["after-free-state"] == 0 and st["after-free"] == 0 and st["after-instantiate"] == 0
     assert "the host has finalised Python" in err
+
+
+def test_calls_after_the_host_finalised_and_restarted_python(host, toy):
+    """The host finalises Python with the instance alive and starts it again: every call on the old
+    instance is fmi2Error naming the finalised interpreter (its objects belong to it), freeing returns."""
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    st, out, err = run(host, toy, "reinit", str(libpython), PYTHONHOME=sys.base_prefix)
+    assert "HOST PYTHON AGAIN" in out
+    before = ("host-python", "initialise", "step", "get-state", "finalize", "host-python-again")
+    assert [st[k] for k in before] == [0] * 6
+    assert [st[k] for k in ("after-step", "after-get-real", "after-get-string", "after-reset")] == [3] * 4
+    assert st["after-free-state"] == 0 and st["after-free"] == 0
+    assert err.count("the Python interpreter this instance was made in has been finalised") == 4
+
+
+def test_a_host_that_runs_python_after_the_fmu_started_it(host, toy):
+    """The FMU started Python in a C host; the host then runs Python code the documented way
+    (Py_Initialize does nothing, PyGILState_Ensure takes the GIL): it runs, and the FMU steps on."""
+    st, out, err = run(host, toy, "python-after")
+    assert "HOST PYTHON 3." in out
+    assert [st[k] for k in ("initialise", "step", "host-python", "step-after")] == [0] * 4
 
 
 def test_any_byte_string_is_a_name_and_messages_keep_their_reason(host, toy):
@@ -303,7 +327,7 @@ def test_modules_planted_in_the_build_and_working_folders_never_run(host, tmp_pa
 
 def test_a_relative_dlopen_then_chdir_loads_the_fmus_own_bridge(host, toy, tmp_path):
     """dlopen('binaries/linux64/<id>.so') from the FMU's folder, then chdir to a folder with a
-    planted binaries/linux64/<id>_bridge.so: the FMU still loads its own bridge (resolved when the
+    planted binaries/linux64/<id>_bridge_cp<XY>.so: the FMU still loads its own bridge (resolved when the
     library was loaded) and runs; the planted one is never loaded."""
     d, md = toy
     ident = md.coSimulation.modelIdentifier
@@ -313,8 +337,9 @@ def test_a_relative_dlopen_then_chdir_loads_the_fmus_own_bridge(host, toy, tmp_p
     src = tmp_path / "plant.c"
     src.write_text(f'#include <stdio.h>\n__attribute__((constructor)) static void p(void) '
                    f'{{ FILE *f = fopen("{marker}", "w"); if (f) fclose(f); }}\n')
-    subprocess.run([CC, "-shared", "-fPIC", "-o", str(evil / bridge.SHIM_BINARIES / f"{ident}_bridge.so"), str(src)],
-                   check=True)
+    for py in bridge.pythons():
+        planted = evil / bridge.SHIM_BINARIES / f"{ident}_bridge_cp{py['version'].replace('.', '')}.so"
+        subprocess.run([CC, "-shared", "-fPIC", "-o", str(planted), str(src)], check=True)
     st, out, err = run(host, toy, "chdir", str(evil), lib=f"{bridge.SHIM_BINARIES}/{ident}.so", cwd=d)
     assert st == {"initialise": 0, "step": 0} and not marker.exists()
 
@@ -444,13 +469,13 @@ def test_a_python_host_forks_and_exits_with_live_instances(tmp_path_factory, tmp
 
 # -- what the binaries record -------------------------------------------------------------------------------
 def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory):
-    """Every absolute path in the strings of every built FMU's linux64 binaries lies under the Python
-    installation (sys.prefix, sys.base_prefix, the user site); none names the checkout, the build or
-    temporary folder, or the working folder."""
+    """Every absolute path in the strings of every built FMU's linux64 binaries (the loader and every
+    bridge) lies under the Python installation (sys.prefix, sys.base_prefix, the user site); none names
+    the checkout, the build or temporary folder, or the working folder."""
     out = tmp_path_factory.mktemp("strings-build")
     fmus = build.build_fmus(out)
-    roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]  # the user site: python_record keeps it
-    allowed = roots + [str(Path(p).resolve()) for p in roots]
+    roots = [sys.prefix, sys.base_prefix, site.getusersitepackages()]
+    allowed = roots + [str(Path(p).resolve()) for p in roots] + ["/dev/null"]  # the probe's stderr goes there
     forbidden = {str(CHECKOUT), str(out), os.getcwd(), str(Path(os.environ.get("TMPDIR", "/tmp")).resolve())}
     # a folder that holds the Python installation itself (a virtual environment under /tmp) is no leak
     forbidden = {f for f in forbidden if not any(a.startswith(f + "/") or a == f for a in allowed)}
@@ -464,4 +489,5 @@ def test_the_binaries_name_nothing_but_the_python_installation(tmp_path_factory)
                     found[f"{fmu.name}:{name}"] = paths
                     assert all(any(p.startswith(a) for a in allowed) for p in paths), (name, paths)
                     assert not [s for s in text for f in forbidden if f in s], (name, forbidden)
-    assert len(found) == 2 * len(fmus) and any(found.values())  # each FMU's loader and bridge, some path named
+    # each FMU's loader and its bridge for every Python found, some path named
+    assert len(found) == (1 + len(bridge.pythons())) * len(fmus) and any(found.values())

@@ -372,7 +372,7 @@ def _fmu_state_case(r: _Run, case: str, clean: np.ndarray) -> str:
     if case == "FMU state: a corrupt byte":
         bad[len(bad) // 2] ^= 0x04
     else:
-        bad[24:] = pickle.dumps({"not": "a state"})  # after the bridge's 24-byte header
+        bad[4:] = pickle.dumps({"not": "a state"})  # after the bridge's 4-byte header ("GAFS")
     s = r.call(fmu.setFMUstate, fmu.deSerializeFMUstate(bytes(bad)))
     r.step(2)
     return s if np.array_equal(r.outputs(), clean[2]) else f"{s}, and the run changed"
