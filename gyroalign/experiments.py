@@ -45,7 +45,7 @@ _DYN2 = {**_DYN1, "dyn2": True}  # dyn 2 as the thesis: start/end samples
 _DYN2_MEANS = {**_DYN2, "dyn2_method": "window_means"}  # dyn 2 from consecutive window means
 _FUZZY_EKF = {"mode": "thesis", "weighting": "thesis"}
 DEG = 3.141592653589793 / 180.0
-PROFILE = "cueing.csv"  # shipped recorded-style profile (components/motion_profile/profiles/)
+PROFILE = {"scenario": "cueing"}  # the shipped recorded-style profile (components/motion_profile/profiles/)
 # The best chain (issue 12): static compensation online and the gyro alignment K̂⁻¹ of `gyroalign align`
 # (mounting and scale factors, §3.1), the bias-augmented filter with the gyro's ARW, bias instability and
 # RRW; the FK's coloured error (the shaping state: two resonators in series per axis), its white error in
@@ -118,8 +118,7 @@ EXPERIMENTS = {
                       "platform": BEST_PLATFORM})
           for name, what, motion in (("pitch_sin", "Pitch sine", _PITCH),
                                      ("multisine", "Multisine motion", {"scenario": "multisine"}),
-                                     ("profile", "Recorded-style cueing profile", {"scenario": "csv",
-                                                                                  "csv_path": PROFILE}))),
+                                     ("profile", "Recorded-style cueing profile", PROFILE))),
     )
 }
 

@@ -45,3 +45,11 @@ def test_motion_profile_plays_the_shipped_profile():
     k = 3000  # τ = 30 s, after the smooth start
     pose = mp.pose_at(mp.p["t_rest"] + table[k, 0])
     assert np.allclose(np.array(pose) - mp.work, table[k, 1:], atol=1e-15)
+
+
+def test_the_cueing_scenario_is_the_shipped_file_without_a_path():
+    """scenario = cueing needs no String (a host that binds no String from an .ssv runs it):
+    the same poses as scenario = csv with csv_path = cueing.csv."""
+    t = np.arange(0.0, 60.0, 0.01)
+    np.testing.assert_array_equal(MotionProfile(scenario="cueing").pose(t),
+                                  MotionProfile(scenario="csv", csv_path="cueing.csv").pose(t))

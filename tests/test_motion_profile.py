@@ -35,7 +35,7 @@ def test_sine_period_and_amplitude(name, axis):
     assert np.all(x[:, others] == prof.work[others])
 
 
-@pytest.mark.parametrize("name", SCENARIOS[:-1])
+@pytest.mark.parametrize("name", [s for s in SCENARIOS if s != "csv"])  # csv needs a file
 def test_rest_then_running_edge(name):
     prof = MotionProfile(scenario=name, t_rest=5.0)
     y = run(prof, 8.0)

@@ -14,7 +14,8 @@ from ..common.core import Core, ParameterError
 from ..common.ports import EULER, PLATE_POSITION_MAX, PLATE_POSITION_MIN, Port
 from . import scenarios as sc
 
-SCENARIOS = ("static", "pitch_sin", "roll_sin", "yaw_sin", "heave_sin", "multisine", "csv")
+SCENARIOS = ("static", "pitch_sin", "roll_sin", "yaw_sin", "heave_sin", "multisine", "csv", "cueing")
+SHIPPED = {"cueing": "cueing.csv"}  # scenarios that replay a profile shipped in profiles/ (no csv_path needed)
 DEG = math.pi / 180.0
 EDGE = 1e-9  # s: t within this of t_rest counts as t_rest (sample times accumulate rounding)
 
@@ -35,7 +36,8 @@ class MotionProfile(Core):
     """Rest at the work point for t_rest, smooth start, then the scenario's motion."""
 
     PORTS = (
-        Port("scenario", "parameter", "the motion", "", "pitch_sin", type="Enumeration",
+        Port("scenario", "parameter", "the motion (csv: the file csv_path; cueing: the shipped cueing profile)",
+             "", "pitch_sin", type="Enumeration",
              choices=SCENARIOS),
         Port("amplitude", "parameter", "amplitude of roll_sin, pitch_sin, yaw_sin", "rad", 10.0 * DEG,
              display_unit="deg", min=0.0, max=45.0 * DEG),
@@ -70,9 +72,9 @@ class MotionProfile(Core):
         # ranges of single values: the ports' min/max (checked by Core)
         self.work = np.concatenate([p["work_position"], p["work_attitude"]])
         name = p["scenario"]
-        if name == "csv":
+        if name == "csv" or name in SHIPPED:
             try:
-                self.table = sc.read_pose_csv(p["csv_path"])
+                self.table = sc.read_pose_csv(SHIPPED.get(name, p["csv_path"]))
             except (OSError, ValueError) as e:
                 raise ParameterError("csv_path", p["csv_path"], f"{e} (the file scenario csv reads)") from None
         elif name == "multisine":
@@ -87,7 +89,7 @@ class MotionProfile(Core):
             return sc.sine(tau, sc.AXIS[name], amp, p["period"])
         if name == "multisine":
             return sc.multisine(tau, self.table)
-        if name == "csv":
+        if name == "csv" or name in SHIPPED:
             return sc.recorded(tau, self.table)
         return [0.0] * 6
 

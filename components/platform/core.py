@@ -148,7 +148,9 @@ class Platform(Core):
         for i, name in enumerate(JOINTS):
             if not self.lo[i] < q_home[i] < self.hi[i]:
                 raise ParameterError("leg_min, leg_max" if i < 3 else "rail_half_length",
-                                     (self.lo[i], self.hi[i]), f"home {name}={q_home[i]:.6g} m is outside the stroke")
+                                     (self.lo[i], self.hi[i]), f"home {name}={q_home[i]:.6g} m is outside the stroke "
+                                     "(the home pose's joints follow from rail_radius, rail_direction, joint_radius "
+                                     "and home_height)")
         self.real = perturbed(self.nominal, np.random.default_rng(p["seed"]), p["geometry_error"])
         self.wn_mode = 2.0 * math.pi * p["mode_frequency"]
         self.mode_axes = kin.rotation(*p["mode_axes"].tolist())

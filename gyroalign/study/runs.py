@@ -54,7 +54,7 @@ SCENARIOS = {
     "pitch_sin_2.2s": {"scenario": "pitch_sin", "period": 2.2},
     "pitch_sin_5s": {"scenario": "pitch_sin", "period": 5.0},
     "multisine": {"scenario": "multisine"},
-    "profile": {"scenario": "csv", "csv_path": experiments.PROFILE},
+    "profile": experiments.PROFILE,
 }
 
 
