@@ -26,7 +26,29 @@ def test_cases_are_generated_from_every_port():
         inputs = set(cls.input_names())
         assert {c.variable for c in cases if c.kind == "parameter"} == params
         assert {c.variable for c in cases if c.kind == "input"} == inputs
-        assert len([c for c in cases if c.kind == "state"]) == len(faults.STATE_CASES) - (not inputs)
+        strings = any(p.type == "String" for p in cls.PORTS)
+        skipped = {case for case, wanted in (("bad input by default", inputs), ("a 1 MB String", strings))
+                   if not wanted}
+        assert [c.variable for c in cases if c.kind == "state"] == [c for c in faults.STATE_CASES if c not in skipped]
+
+
+def test_every_other_mode_runs_the_values_inside_the_ranges():
+    """Each other item of every choice and the other value of every Boolean parameter is a mode the
+    parameter cases inside their ranges run in again (unless the core refuses the mode alone)."""
+    for name in system.COMPONENTS:
+        cls = system.core_class(name)
+        ref = faults.validate.reference_params(name)
+        modes = set(faults.variants(name))
+        for p in cls.PORTS:
+            if p.type == "Enumeration":
+                assert {f"{p.name}={c}" for c in p.choices if c != ref.get(p.name, p.start)} - modes \
+                    <= {f"{p.name}=csv"}  # csv needs a file the reference does not give
+            if p.type == "Boolean" and p.causality == "parameter":
+                assert f"{p.name}={str(not ref.get(p.name, p.start)).lower()}" in modes
+        inside = {c.variable for c in faults.parameter_cases(name) if c.expect != "error"}
+        for mode in modes:
+            run = {c.variable for c in faults.cases(name) if c.variant == mode}
+            assert run == {v for v in inside if v.split("[")[0] != mode.partition("=")[0]}
 
 
 def test_every_case_passes(rows):
