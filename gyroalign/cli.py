@@ -412,6 +412,12 @@ def cmd_identify(sub) -> None:
     p.add_argument("--seed", type=int, default=identify.SEED, help="without logs: gyro seed (default: %(default)s)")
     p.add_argument("--stop-time", type=float, default=identify.STOP_TIME, help="without logs: s per run")
     p.add_argument("--write-logs", type=Path, metavar="DIR", help="without logs: also write the runs' CSV logs here")
+    p.add_argument("--rest", action="append", type=Path, default=[], metavar="LOG.csv",
+                   help="a log of the platform standing still (>= 600 s; an hour resolves the rate random walk): "
+                   "the gyro's bias instability and rate random walk by Allan deviation (repeatable)")
+    p.add_argument("--rest-time", type=float, default=0.0, metavar="S",
+                   help="without --rest: simulate a rest of S s on the chain for them (default: none, the filter "
+                   "keeps its tuned values)")
     p.add_argument("--output", "-o", type=Path, default=Path("identified.ssv"), help="the .ssv (default: %(default)s)")
 
     def run(args) -> int:
@@ -426,7 +432,12 @@ def cmd_identify(sub) -> None:
                 for (name, _), log in zip(identify.RUNS, logs) if args.write_logs else ():
                     args.write_logs.mkdir(parents=True, exist_ok=True)
                     print(identify.write_log(log, args.write_logs / f"{name}.csv"))
-            ident = identify.identify(logs)
+            rest = [identify.read_log(f) for f in args.rest]
+            if not rest and args.rest_time > 0:
+                rest = [identify.rest_log(args.rest_time)]
+                if args.write_logs:
+                    print(identify.write_log(rest[0], args.write_logs / "rest.csv"))
+            ident = identify.identify(logs, rest=rest)
         except identify.IdentifyError as e:
             print(f"gyroalign identify: {e}", file=sys.stderr)
             return 2

@@ -17,21 +17,41 @@ and the fit: nonlinear least squares of the gyro's rate on the model over every 
 each run projected out. Frequencies start from a scan of each term over a log grid (a lightly damped mode
 fits only near its own frequency), then scipy's least_squares refines all of them together; standard errors
 from its Jacobian and the residual's variance (white-residual errors). A term the data do not support is
-switched off (``select``): the cost rises by less than ``SUPPORT`` residual variances without it, or its
-deflection on the runs is below ``NEGLIGIBLE``.
+switched off (``Fit.on``): the cost rises by less than ``SUPPORT`` residual variances without it, or its
+deflection on the runs is below ``NEGLIGIBLE``; the bias filter then drops the FK error states it implied
+(``Identification.fuzzy_ekf``). The runs and logs are in identify_log (re-exported here), the noise terms (the
+gyro's ARW, bias instability and rate random walk, the FK's white error) in identify_noise.
 """
 from __future__ import annotations
 
-import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy import optimize, signal
 
 from gyroalign import calibration, experiments, system
-from gyroalign.cosim import chain, result_csv
+from gyroalign.identify_log import (  # noqa: F401
+    COLUMNS,
+    COSIM,
+    MIN_REST,
+    MIN_TIME,
+    RUNS,
+    SEED,
+    STOP_TIME,
+    UNITS,
+    IdentifyError,
+    Log,
+    check_log,
+    log_of,
+    read_log,
+    rest_log,
+    rest_samples,
+    rig_logs,
+    write_log,
+)
+from gyroalign.identify_noise import PHI, bias_terms, fk_white, noise_density
 from gyroalign.scoring import RAD_TO_DEG
 from gyroalign.thesis import alignment
 from gyroalign_components.gyro import analog
@@ -53,15 +73,12 @@ F_MIN, F_MAX = 0.5, 45.0  # Hz: the frequencies' range (the Platform's lowest; b
 SUPPORT = 100.0  # a term stays if dropping it raises the cost by more than this many residual variances (the
 # residual is not white, the model not exact: the formal errors are several times too small, so not 25, 5 SE)
 NEGLIGIBLE = 2e-6  # rad: a term whose RMS rotation of the plate on the runs is below this is switched off
-
-
-@dataclass(frozen=True)
-class Log:
-    """One run as a rig records it: time (n,) s, encoders q_meas (n, 6) m, the gyro's rate (n, 3) rad/s."""
-
-    time: np.ndarray
-    q_meas: np.ndarray
-    rate: np.ndarray
+MIN_MOTION = 5e-3  # m/s: the RMS joint speed over the logs below which its transmission is not excited
+BAND = 2.0  # Hz: the FK's ringing lies above (the shaping state's band), its quasi-static error below
+GOOD = 1.1  # a refined start that leaves at most this times the gyro's noise at rest is taken
+CONVERGED = 1.3  # a fit whose residual SD exceeds the gyro's noise at rest by more than this found no model
+SETTLE = 300  # samples after a log's rest before its residual counts for the FK's white error (the start)
+TUNED = Platform().p  # the platform experiments.BEST_KF was tuned on (the design values BEST_PLATFORM takes)
 
 
 @dataclass
@@ -115,14 +132,6 @@ def _rotation_rate(A, B) -> list[float]:
     from gyroalign_components.platform.core import rotation_rate
 
     return rotation_rate(A, B, DT)
-
-
-class IdentifyError(ValueError):
-    """Bad input to the identification: names the signal or term, its value and what is wrong."""
-
-    def __init__(self, name: str, value, reason: str):
-        self.name, self.value, self.reason = name, value, reason
-        super().__init__(f"{name}={value!r}: {reason}")
 
 
 def play(q: np.ndarray, v: np.ndarray, b: float) -> tuple[np.ndarray, np.ndarray]:
@@ -394,118 +403,6 @@ def fit(runs: list[Run], V: np.ndarray, start: Mechanism, noise: float) -> Fit:
     return f
 
 
-# --- the runs a rig makes, its logs, and what the chain takes --------------------------------------------------
-
-RUNS = alignment.RUNS  # the §3.1 alignment sines (roll, pitch, yaw; 10°, 3 s), each with its 5 s rest first
-SEED = 3001  # gyro seed of the identification runs (run r: SEED + r·alignment.SEED_STRIDE)
-STOP_TIME = 30.0  # s per run: 5 s rest, 3 s start, 22 s of sine (17 reversals of every joint it moves)
-COLUMNS = ("time", *(f"q_meas[{i}]" for i in range(1, 7)), *(f"rate[{i}]" for i in range(1, 4)))
-UNITS = {"time": "s", **{c: "m" for c in COLUMNS[1:7]}, **{c: "rad/s" for c in COLUMNS[7:]}}
-COSIM = {"q_meas": "platform.q_meas", "rate": "compensator.rate_raw"}  # the co-simulation's names of the columns
-MIN_TIME = 10.0  # s: the shortest log
-MIN_REST = 1.0  # s: the rest at a log's start the gyro's noise is measured on
-MIN_MOTION = 5e-3  # m/s: the RMS joint speed over the logs below which its transmission is not excited
-BAND = 2.0  # Hz: the FK's ringing lies above (the shaping state's band), its quasi-static error below
-GOOD = 1.1  # a refined start that leaves at most this times the gyro's noise at rest is taken
-CONVERGED = 1.3  # a fit whose residual SD exceeds the gyro's noise at rest by more than this found no model
-PHI = float(analog.discretise(1, [alignment.BANDWIDTH] * 3, [1.0] * 3, DT)[0][0, 0])  # the gyro's low pass's pole
-TUNED = Platform().p  # the platform experiments.BEST_KF was tuned on (the design values BEST_PLATFORM takes)
-
-
-def rig_logs(platform: dict | None = None, seed: int = SEED, stop_time: float = STOP_TIME,
-             platform_seed: int = 0) -> list[Log]:
-    """The alignment sines on the chain with the plant ``platform`` (Platform parameters: a variant), its FK
-    uncompensated, as a rig logs them: time, encoders, the gyro's rate (compensator.rate_raw)."""
-    logs = []
-    for r, (_, scenario) in enumerate(RUNS):
-        p = alignment.run_params(scenario)
-        p["gyro"] = {"seed": seed + r * alignment.SEED_STRIDE}
-        p["platform"] = {**(platform or {}), "seed": platform_seed}
-        logs.append(log_of(chain.run_chain(p, stop_time)))
-    return logs
-
-
-def log_of(rec: np.ndarray) -> Log:
-    """The rig's signals of a chain or co-simulation record."""
-    def vec(name, n):
-        return np.column_stack([rec[f"{name}[{i}]"] for i in range(1, n + 1)])
-    return Log(np.asarray(rec["time"], float), vec(COSIM["q_meas"], 6), vec(COSIM["rate"], 3))
-
-
-def write_log(log: Log, path) -> Path:
-    """The log as CSV: a header ``name [unit]`` (COLUMNS, UNITS), one row per 10 ms sample."""
-    rows = np.column_stack([log.time, log.q_meas, log.rate])
-    result = np.empty(len(rows), dtype=[(c, float) for c in COLUMNS])
-    for i, c in enumerate(COLUMNS):
-        result[c] = rows[:, i]
-    result_csv.write_csv(result, UNITS, path)
-    return Path(path)
-
-
-def read_log(path) -> Log:
-    """A rig's CSV log: columns time (s), q_meas[1..6] (m: the encoders, legs l1–l3 and sliders s1–s3) and
-    rate[1..3] (rad/s: the gyro's rate, volts → rate with its nominal null and scale factor), a header of names
-    with or without ``[unit]``; the co-simulation's names (platform.q_meas[i], compensator.rate_raw[i]) too.
-    Sampled every 10 ms. IdentifyError names a missing column, a wrong sample time, a bad value, a short log."""
-    path = Path(path)
-    if not path.is_file():
-        raise IdentifyError("log", str(path), "no such file")
-    with open(path, newline="") as f:
-        header = [h.split(" [")[0].strip() for h in next(csv.reader(f), [])]
-    aliases = {c: c for c in COLUMNS}
-    aliases.update({f"{COSIM[c.split('[')[0]]}[{c.split('[')[1]}": c for c in COLUMNS[1:]})
-    where = {aliases[h]: i for i, h in enumerate(header) if h in aliases}
-    missing = [c for c in COLUMNS if c not in where]
-    if missing:
-        raise IdentifyError(f"{path.name}: column {missing[0]}", header, f"missing; a log has {', '.join(COLUMNS)}")
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=[where[c] for c in COLUMNS], ndmin=2)
-    except ValueError as e:
-        raise IdentifyError(f"{path.name}", str(path), f"not numbers: {e}") from None
-    bad = np.argwhere(~np.isfinite(data))
-    if len(bad):
-        k, c = bad[0]
-        raise IdentifyError(f"{path.name}: {COLUMNS[c]}", float(data[k, c]), f"row {k + 1}: not finite")
-    log = Log(data[:, 0], data[:, 1:7], data[:, 7:10])
-    check_log(log, path.name)
-    return log
-
-
-def check_log(log: Log, name: str = "log") -> None:
-    """IdentifyError if the log is not sampled every 10 ms, is shorter than MIN_TIME or has no MIN_REST rest
-    at its start (the encoders constant: where the gyro's noise is measured)."""
-    t = np.asarray(log.time, float)
-    if len(t) < 2:
-        raise IdentifyError(f"{name}: time", len(t), "fewer than two samples")
-    steps = np.diff(t)
-    worst = int(np.argmax(np.abs(steps - DT)))
-    if abs(steps[worst] - DT) > 1e-6:
-        raise IdentifyError(f"{name}: time", float(steps[worst]), f"sample time at row {worst + 2}: must be {DT} s")
-    if t[-1] - t[0] < MIN_TIME:
-        raise IdentifyError(f"{name}: time", float(t[-1] - t[0]), f"the log is too short: needs >= {MIN_TIME} s")
-    if rest_samples(log) * DT < MIN_REST:
-        raise IdentifyError(f"{name}: q_meas", rest_samples(log) * DT,
-                            f"s of rest at the start: the gyro's noise needs >= {MIN_REST} s with the encoders still")
-
-
-def rest_samples(log: Log) -> int:
-    """The samples at the log's start before any encoder moves."""
-    moved = np.any(log.q_meas != log.q_meas[0], axis=1)
-    return int(np.argmax(moved)) if moved.any() else len(moved)
-
-
-def noise_density(logs: list[Log], align_matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The gyro's angle random walk N per axis (rad/√s) and its standard error, from the rests at the logs'
-    starts: the sample variance of the rate about each rest's mean is N²/T·(1 − φ)/(1 + φ) behind the
-    gyro's first-order low pass (y_k = φ y_k−1 + γ w_k, white w)."""
-    phi = PHI
-    rests = [(np.asarray(g.rate) @ np.asarray(align_matrix).T)[:rest_samples(g)] for g in logs]
-    dev = np.vstack([r - r.mean(axis=0) for r in rests])
-    dof = len(dev) - len(rests)
-    N = np.sqrt((dev**2).sum(axis=0) / dof * DT * (1.0 + phi) / (1.0 - phi))
-    return N, N / math.sqrt(2.0 * dof)
-
-
 def ringing(runs: list[Run], m: Mechanism, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The FK's ringing the mechanism m makes on the runs, per axis: the SD (rad) of the plate's rotation above
     BAND, and its mean frequency (Hz, power-weighted), from its periodogram."""
@@ -522,15 +419,19 @@ def ringing(runs: list[Run], m: Mechanism, V: np.ndarray) -> tuple[np.ndarray, n
 
 @dataclass
 class Identification:
-    """What ``identify`` found: the fit, the gyro's angle random walk (rad/√s) and its SE, and the FK's ringing
+    """What ``identify`` found: the fit, the gyro's angle random walk (rad/√s) and its SE, the FK's ringing
     (SD rad, mean frequency Hz per axis) of the identified mechanism and of the one experiments.BEST_KF was
-    tuned on, on the same runs."""
+    tuned on, on the same runs, the FK's white error (rad per axis) and its SE (identify_noise.fk_white), and
+    the gyro's bias terms from a long rest (identify_noise.bias_terms; empty without one)."""
 
     fit: Fit
     arw: np.ndarray
     arw_se: np.ndarray
     ringing: tuple
     tuned_ringing: tuple
+    white: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    white_se: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bias: dict = field(default_factory=dict)
 
     def platform(self) -> dict:
         """The FK compensations: fk_backlash (m), fk_compliance (Hz), fk_mode (Hz) of the terms kept, 0 (off)
@@ -541,7 +442,11 @@ class Identification:
                 "fk_mode": [float(m.mode_frequency[s]) if f.on("mode", s) else 0.0 for s in range(3)]}
 
     def fuzzy_ekf(self) -> dict:
-        """experiments.BEST_KF fitted to the identified mechanism: the gyro's ARW measured; the shaping state's
+        """experiments.BEST_KF fitted to the identified mechanism: the gyro's ARW measured (and its bias
+        instability, correlation time and rate random walk, if a rest log gave them); on an axis without FK
+        ringing (no shaping state) the FK's white error at most the measured level, at least fk_error_rest (the
+        tuned fk_error covers a ringing FK: on a stiff machine it made the filter follow the gyro's noise instead
+        of the FK, 1.2–1.9× the FK's RMS on the still axes); the shaping state's
         SD scaled by the ringing's SD against the tuned platform's on the same runs and its frequency by the
         ringing's mean frequency against the tuned one's (per axis; no ringing: no state); the ringing lines
         at slider s1's identified frequency and damping (none if that transmission is off)."""
@@ -559,7 +464,10 @@ class Identification:
             lines["fk_ring_frequency"] = [[float(m.frequency[j]) if g > 0 else 0.0 for g in row]
                                           for row in lines["fk_ring_frequency"]]
             lines["fk_ring_damping"] = [[float(m.damping[j])] * 3] * 3
-        return {**kf, "arw": self.arw.tolist(),
+        fk_error = np.where(shaped, kf["fk_error"],
+                            np.clip(self.white, kf["fk_error_rest"], kf["fk_error"])).tolist()
+        bias = {k: self.bias[k] for k in ("bias_instability", "bias_corr_time", "rrw") if k in self.bias}
+        return {**kf, "arw": self.arw.tolist(), "fk_error": fk_error, **bias,
                 "fk_colour": np.where(shaped, np.asarray(kf["fk_colour"]) * level, 0.0).tolist(),
                 "fk_colour_frequency": np.where(shaped, freq, 0.0).tolist(), **lines}
 
@@ -580,6 +488,18 @@ class Identification:
                          f"ζ {m.mode_damping[s]:.4f} ± {se.mode_damping[s]:.4f} ({_state(f, 'mode', s)})")
         lines.append("gyro ARW: " + ", ".join(f"{a * RAD_TO_DEG:.4f} ± {e * RAD_TO_DEG:.4f}"
                                               for a, e in zip(self.arw, self.arw_se)) + " °/√s")
+        if self.bias:
+            b, h = self.bias, RAD_TO_DEG * 3600.0
+            pm = ", ".join
+            lines.append(f"gyro bias from {b['rest']:.0f} s of rest (Allan): instability "
+                         + pm(f"{v * h:.1f} ± {e * h:.1f}" for v, e in zip(b["bias_instability"],
+                                                                          b["bias_instability_se"]))
+                         + " °/h, correlation time "
+                         + pm(f"{v:.1f} ± {e:.1f}" for v, e in zip(b["bias_corr_time"], b["bias_corr_time_se"]))
+                         + " s, RRW " + pm(f"{v * RAD_TO_DEG:.2e} ± {e * RAD_TO_DEG:.1e}"
+                                           for v, e in zip(b["rrw"], b["rrw_se"])) + " °/s/√s")
+        lines.append("FK white error beyond the gyro's noise (roll, pitch, yaw): " + ", ".join(
+            f"{v * RAD_TO_DEG:.4f} ± {e * RAD_TO_DEG:.4f}°" for v, e in zip(self.white, self.white_se)))
         (sd, fm), (sd0, fm0) = self.ringing, self.tuned_ringing
         lines.append("FK ringing above 2 Hz (roll, pitch, yaw): " + ", ".join(
             f"{a * RAD_TO_DEG:.4f}° at {b:.2f} Hz" for a, b in zip(sd, fm)) + "; the tuned platform's: " + ", ".join(
@@ -609,13 +529,30 @@ def check_excitation(runs: list[Run]) -> None:
                             "add a run that moves it (the yaw sine moves the sliders)")
 
 
-def identify(logs: list[Log], design: dict | None = None, align_matrix=None) -> Identification:
+def moving_residual(runs: list[Run], logs: list[Log], m: Mechanism, V: np.ndarray) -> np.ndarray:
+    """The gyro's rate less the model's (n, 3), each run's bias and drift projected out, from SETTLE samples
+    after each log's rest on."""
+    out = []
+    for run, log in zip(runs, logs):
+        r = run.y - predicted(run, m, V)
+        coef, *_ = np.linalg.lstsq(run.basis, r, rcond=None)
+        out.append((r - run.basis @ coef)[rest_samples(log) + SETTLE:])
+    return np.vstack(out)
+
+
+def identify(logs: list[Log], design: dict | None = None, align_matrix=None,
+             rest: list[Log] = ()) -> Identification:
     """Identify the mechanism from the logs (module docstring): ``design`` the Platform parameters of the
     machine's nominal geometry, mode axes and design values (the fit's start; defaults: the Platform's),
-    ``align_matrix`` the gyro's K̂⁻¹ (default: calibration.FULL, ``gyroalign align``)."""
+    ``align_matrix`` the gyro's K̂⁻¹ (default: calibration.FULL, ``gyroalign align``), ``rest`` logs of the
+    platform standing still (the longest, >= identify_noise.MIN_ALLAN s, gives the gyro's bias instability and
+    rate random walk; none: the filter keeps BEST_KF's)."""
     A = calibration.read(calibration.FULL)["compensator"]["align_matrix"] if align_matrix is None else align_matrix
     for i, log in enumerate(logs):
         check_log(log, f"log {i + 1}")
+    for i, log in enumerate(rest):
+        check_log(log, f"rest log {i + 1}")
+    bias = bias_terms(list(rest), A) if rest else {}
     runs = [prepare(log, A, design) for log in logs]
     check_excitation(runs)
     V = np.array(Platform(**(design or {})).mode_axes).reshape(3, 3)
@@ -626,7 +563,9 @@ def identify(logs: list[Log], design: dict | None = None, align_matrix=None) -> 
         raise IdentifyError("fit", f.sigma, f"rad/s residual SD, {f.sigma / noise:.2f} times the gyro's noise at rest "
                             f"(> {CONVERGED}): the fit found no model of these logs; give design values closer to "
                             "the machine's (identify(design=...))")
-    out = Identification(f, arw, arw_se, ringing(runs, f.mechanism, V), ringing(runs, design_mechanism(), V))
+    white = fk_white(moving_residual(runs, logs, f.mechanism, V), arw, arw_se)
+    out = Identification(f, arw, arw_se, ringing(runs, f.mechanism, V), ringing(runs, design_mechanism(), V),
+                         *white, bias)
     for run in runs:
         run.cache.clear()
     return out

@@ -1,6 +1,7 @@
 """gyroalign identify: the mechanism from encoders and gyro (gyroalign/identify.py), on the chain's short runs."""
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -8,9 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from gyroalign import calibration, experiments, identify, scoring
+from gyroalign import calibration, experiments, identify, identify_noise, scoring
 from gyroalign.cosim import chain
 from gyroalign.thesis import alignment
+from gyroalign_components.gyro.core import Gyro
+from gyroalign_components.gyro.noise import N_DRAWS
 from gyroalign_components.platform.core import TRANSMISSION_FREQUENCY
 
 ALIGN = calibration.read(calibration.FULL)["compensator"]["align_matrix"]
@@ -78,6 +81,9 @@ def test_nominal_platform(nominal):
     kf = nominal.fuzzy_ekf()
     for name in ("fk_colour", "fk_colour_frequency"):
         assert np.allclose(kf[name], experiments.BEST_KF[name], rtol=0.1), name
+    assert kf["fk_error"] == experiments.BEST_KF["fk_error"]  # every axis rings: the tuned white error stays
+    for name in ("bias_instability", "bias_corr_time", "rrw"):
+        assert name not in kf  # no rest log: the filter keeps its own
 
 
 def test_slow_transmissions():
@@ -94,17 +100,66 @@ def fk_rms(platform: dict, seeds=(1, 0), stop_time: float = 20.0) -> float:
 
 def test_stiff_platform_falls_back_to_fk():
     """30–40 Hz transmissions with 0.02 mm play, 20–30 Hz modes: the nominal FK compensation makes the FK
-    worse than the raw encoders' (the issue's 0.073 against 0.056°); what identify keeps is within 2 % of the
-    raw FK, every kept play within 0.05 mm and every kept frequency above 20 Hz."""
+    worse than the raw encoders' (the issue's 0.073 against 0.056°); identify switches every term off, so the
+    FK is the raw one; the bias filter drops its shaping state and ringing lines and takes the FK's measured
+    white error (below a third of the tuned 0.01°, which made it 1.2–1.9× the FK on the still axes), and is
+    then no worse than the FK on any axis (to 0.2 %) on a pitch sine and a multisine it did not see."""
     ident = identify.identify(identify.rig_logs(STIFF, seed=5001))
     print("\n" + ident.report())
-    fk = ident.platform()
-    raw, nominal, identified = (fk_rms({**STIFF, **c}) for c in (RAW_FK, experiments.BEST_PLATFORM, fk))
-    print(f"FK RMS norm: raw {raw:.4f}°, nominal compensation {nominal:.4f}°, identified {identified:.4f}°")
+    assert not any(ident.fit.on(kind, i) for kind, i, _ in identify.TERMS)
+    fk, kf = ident.platform(), ident.fuzzy_ekf()
+    assert fk == RAW_FK
+    assert kf["fk_colour"] == [0.0] * 3 and np.all(np.asarray(kf["fk_ring_gain"]) == 0.0)
+    assert all(0.0 < e < experiments.BEST_KF["fk_error"][0] / 3 for e in kf["fk_error"])
+    raw, nominal = (fk_rms({**STIFF, **c}) for c in (RAW_FK, experiments.BEST_PLATFORM))
+    print(f"FK RMS norm: raw {raw:.4f}°, nominal compensation {nominal:.4f}°")
     assert nominal > 1.1 * raw
-    assert identified < 1.02 * raw
-    assert max(fk["fk_backlash"]) < 0.05e-3
-    assert all(f == 0.0 or f > 20.0 for f in fk["fk_compliance"] + fk["fk_mode"])
+    for name in ("best_pitch_sin", "best_multisine"):
+        r = chain.run_chain(experiments.with_seeds(name, (1, 0), {"platform": {**STIFF, **fk}, "fuzzy_ekf": kf}),
+                            30.0)
+        fk_axes, kf_axes = (scoring.score(r, s, 5.0).rms for s in ("platform.att_fk", "fuzzy_ekf.att_est"))
+        print(f"{name}: bias_kf / FK per axis {kf_axes / fk_axes}")
+        assert np.all(kf_axes <= 1.002 * fk_axes)
+
+
+def hour_at_rest(seed: int = 5) -> identify.Log:
+    """An hour of the simulated gyro's noise (its default ADXRS150-class terms) as a rest log, encoders still."""
+    g = Gyro(seed=seed)
+    n = 360_000
+    rate = g.noise.record(g.rng.standard_normal((n, N_DRAWS)))
+    return identify.Log(np.arange(n) * identify.DT, np.zeros((n, 6)), rate)
+
+
+def test_bias_terms_from_an_hour_at_rest():
+    """The Allan deviation of an hour's rest gives the simulated gyro's bias instability within 15 % (and 4 SE),
+    its correlation time within 40 %; the rate random walk is barely resolved in an hour: the truth within 3 SE.
+    The .ssv's bias filter takes them."""
+    p = Gyro().p
+    terms = identify_noise.bias_terms([hour_at_rest()], np.eye(3))
+    for name, rtol, n_se in (("bias_instability", 0.15, 4.0), ("bias_corr_time", 0.4, 4.0), ("rrw", None, 3.0)):
+        got, se, true = (np.asarray(v) for v in (terms[name], terms[name + "_se"], p[name]))
+        print(f"{name}: {got} ± {se}, simulated {true}")
+        assert np.all(np.abs(got - true) <= n_se * se), name
+        if rtol is not None:
+            assert np.allclose(got, true, rtol=rtol), name
+    assert np.all(np.asarray(terms["rrw_se"]) < 3.0 * p["rrw"][0])  # an interval, not no information
+
+
+def test_rest_terms_reach_the_filter(nominal):
+    """Bias terms from a rest log go into the bias filter the .ssv gives, and into the report."""
+    terms = identify_noise.bias_terms([hour_at_rest(6)], np.eye(3))
+    with_rest = dataclasses.replace(nominal, bias=terms)
+    kf = with_rest.fuzzy_ekf()
+    for name in ("bias_instability", "bias_corr_time", "rrw"):
+        assert kf[name] == terms[name]
+    assert "gyro bias from 3600 s of rest (Allan)" in with_rest.report()
+
+
+def test_short_rest_is_named():
+    log = hour_at_rest()
+    short = identify.Log(log.time[:30_000], log.q_meas[:30_000], log.rate[:30_000])
+    with pytest.raises(identify.IdentifyError, match=r"rest log=300\.0.*>= 600 s"):
+        identify_noise.bias_terms([short], np.eye(3))
 
 
 def test_log_round_trip_and_cli(nominal_logs, nominal, tmp_path):
@@ -192,4 +247,20 @@ def test_cli_names_a_bad_log(nominal_logs, tmp_path):
                          capture_output=True, text=True, env=env)
     assert res.returncode == 2
     assert "column q_meas[5]" in res.stderr and "missing" in res.stderr
+    assert not out.exists()
+
+
+def test_cli_names_a_short_rest(nominal_logs, tmp_path):
+    """``gyroalign identify LOGS --rest REST`` with 300 s of rest: exit code 2, the rest log and its length
+    named, before any fit, no .ssv written."""
+    paths = [identify.write_log(log, tmp_path / f"{name}.csv") for (name, _), log in zip(identify.RUNS, nominal_logs)]
+    rest = hour_at_rest()
+    short = identify.write_log(identify.Log(rest.time[:30_000], rest.q_meas[:30_000], rest.rate[:30_000]),
+                               tmp_path / "rest.csv")
+    out = tmp_path / "identified.ssv"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
+    res = subprocess.run([sys.executable, "-m", "gyroalign", "identify", *map(str, paths), "--rest", str(short),
+                          "-o", str(out)], capture_output=True, text=True, env=env)
+    assert res.returncode == 2, res.stderr
+    assert "rest log=300.0" in res.stderr and ">= 600 s" in res.stderr
     assert not out.exists()

@@ -29,6 +29,13 @@ T975 = {n: v for n, v in zip(range(1, 31), (12.71, 4.303, 3.182, 2.776, 2.571, 2
                                               2.048, 2.045, 2.042))}
 
 
+ROBUSTNESS = ("## On other platforms\n\nThe best chain on platform variants (transmissions × 0.8, backlash × 2, "
+              "transmissions and modes × 0.9, a stiff machine) with the nominal tuning, after `gyroalign identify` "
+              "on each variant's own runs, and tuned on the variant's truth: [robustness.md](robustness.md) "
+              "(`python -m gyroalign.study.robustness`, a separate command: these platforms are not in this "
+              "study's runs).\n")  # the robustness study's link
+
+
 def summary(raw: dict) -> dict:
     """(scenario, estimator) -> dict(rms, rms_ci, max, max_ci, norm, sd_norm) over the seeds: mean and 95 % t
     half-width per axis; norm = ‖mean RMS‖, sd_norm = ‖mean SD‖ (the error about its mean)."""
@@ -217,7 +224,8 @@ def report(raw: dict, best: str = "bias_kf") -> str:
     for s, o in raw["oracles"].items():
         L.append(f"| {s} | {_fmt(o['fk_error'], 1 / DEG)} | {_fmt(o['bias_instability'], 3600 / DEG)} | "
                  f"{_fmt(o['arw'], 1 / DEG)} |")
-    return "\n".join(L) + "\n"
+    L += ["", ROBUSTNESS]
+    return "\n".join(L)
 
 
 FLOOR_LABEL = "floor: any LTI fusion of the FK and the gyro, causal or not (gyroalign/study/fusion_bound.py)"
