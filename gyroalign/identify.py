@@ -444,9 +444,11 @@ class Identification:
     def fuzzy_ekf(self) -> dict:
         """experiments.BEST_KF fitted to the identified mechanism: the gyro's ARW measured (and its bias
         instability, correlation time and rate random walk, if a rest log gave them); on an axis without FK
-        ringing (no shaping state) the FK's white error at most the measured level, at least fk_error_rest (the
-        tuned fk_error covers a ringing FK: on a stiff machine it made the filter follow the gyro's noise instead
-        of the FK, 1.2–1.9× the FK's RMS on the still axes); the shaping state's
+        ringing (no shaping state) the FK's white error: the measured level (at most the tuned one) where it
+        exceeds the gyro's attitude noise per step N√T, else fk_error_rest, so the filter follows the FK and
+        only tracks the bias (the tuned fk_error covers a ringing FK: on a stiff machine it made the filter
+        follow the gyro's noise, 1.2–1.9× the FK's RMS on the still axes; the measured 0.0012° still left up
+        to +0.2 % on some axes, where N√T = 0.005°); the shaping state's
         SD scaled by the ringing's SD against the tuned platform's on the same runs and its frequency by the
         ringing's mean frequency against the tuned one's (per axis; no ringing: no state); the ringing lines
         at slider s1's identified frequency and damping (none if that transmission is off)."""
@@ -464,8 +466,9 @@ class Identification:
             lines["fk_ring_frequency"] = [[float(m.frequency[j]) if g > 0 else 0.0 for g in row]
                                           for row in lines["fk_ring_frequency"]]
             lines["fk_ring_damping"] = [[float(m.damping[j])] * 3] * 3
-        fk_error = np.where(shaped, kf["fk_error"],
-                            np.clip(self.white, kf["fk_error_rest"], kf["fk_error"])).tolist()
+        fused = self.white > self.arw * math.sqrt(DT)  # the gyro's attitude noise per step: below it, no gain
+        fk_error = np.where(shaped, kf["fk_error"], np.where(fused, np.minimum(self.white, kf["fk_error"]),
+                                                             kf["fk_error_rest"])).tolist()
         bias = {k: self.bias[k] for k in ("bias_instability", "bias_corr_time", "rrw") if k in self.bias}
         return {**kf, "arw": self.arw.tolist(), "fk_error": fk_error, **bias,
                 "fk_colour": np.where(shaped, np.asarray(kf["fk_colour"]) * level, 0.0).tolist(),

@@ -40,6 +40,7 @@ COLUMNS = ("time", *(f"q_meas[{i}]" for i in range(1, 7)), *(f"rate[{i}]" for i 
 UNITS = {"time": "s", **{c: "m" for c in COLUMNS[1:7]}, **{c: "rad/s" for c in COLUMNS[7:]}}
 COSIM = {"q_meas": "platform.q_meas", "rate": "compensator.rate_raw"}  # the co-simulation's names of the columns
 MIN_TIME = 10.0  # s: the shortest log
+WARMUP = 1800.0  # s: rest_log's unlogged warm-up (6 of the gyro's warm-up time constants)
 MIN_REST = 1.0  # s: the rest at a log's start the gyro's noise is measured on
 
 
@@ -56,12 +57,16 @@ def rig_logs(platform: dict | None = None, seed: int = SEED, stop_time: float = 
     return logs
 
 
-def rest_log(stop_time: float, seed: int = SEED + 99, platform: dict | None = None) -> Log:
-    """The platform standing still (the static scenario) for ``stop_time`` s on the chain, as a rig logs it:
-    the rest the gyro's bias instability and rate random walk are measured on (identify(rest=...))."""
+def rest_log(stop_time: float, seed: int = SEED + 99, platform: dict | None = None, warmup: float = WARMUP) -> Log:
+    """The platform standing still (the static scenario) on the chain, as a rig logs it: ``stop_time`` s after
+    ``warmup`` s that are not logged (the gyro's warm-up drift, 6 K over τ 300 s at its temperature coefficient,
+    is a bias change of up to 0.06 °/s that an Allan fit reads as rate random walk: a rig records its rest with
+    the gyro warm, too). The rest the bias instability and rate random walk are measured on (identify(rest=))."""
     p = {"motion_profile": {"scenario": "static"}, "compensator": {"static_mode": "off"}, "gyro": {"seed": seed},
          "platform": {**(platform or {}), "seed": 0}}
-    return log_of(chain.run_chain(p, stop_time))
+    rec = log_of(chain.run_chain(p, warmup + stop_time))
+    keep = rec.time >= warmup - 1e-9
+    return Log(rec.time[keep], rec.q_meas[keep], rec.rate[keep])
 
 
 def log_of(rec: np.ndarray) -> Log:

@@ -101,16 +101,19 @@ def fk_rms(platform: dict, seeds=(1, 0), stop_time: float = 20.0) -> float:
 def test_stiff_platform_falls_back_to_fk():
     """30–40 Hz transmissions with 0.02 mm play, 20–30 Hz modes: the nominal FK compensation makes the FK
     worse than the raw encoders' (the issue's 0.073 against 0.056°); identify switches every term off, so the
-    FK is the raw one; the bias filter drops its shaping state and ringing lines and takes the FK's measured
-    white error (below a third of the tuned 0.01°, which made it 1.2–1.9× the FK on the still axes), and is
-    then no worse than the FK on any axis (to 0.2 %) on a pitch sine and a multisine it did not see."""
+    FK is the raw one; the bias filter drops its shaping state and ringing lines, and since the FK's measured
+    white error is below the gyro's attitude noise per step, it follows the FK (the tuned 0.01° made it
+    1.2–1.9× the FK on the still axes): no worse than the FK on any axis on a pitch sine and a multisine it
+    did not see."""
     ident = identify.identify(identify.rig_logs(STIFF, seed=5001))
     print("\n" + ident.report())
     assert not any(ident.fit.on(kind, i) for kind, i, _ in identify.TERMS)
     fk, kf = ident.platform(), ident.fuzzy_ekf()
     assert fk == RAW_FK
     assert kf["fk_colour"] == [0.0] * 3 and np.all(np.asarray(kf["fk_ring_gain"]) == 0.0)
-    assert all(0.0 < e < experiments.BEST_KF["fk_error"][0] / 3 for e in kf["fk_error"])
+    # the FK's white error is below what the gyro resolves in a step: the filter follows the FK
+    assert np.all(ident.white < ident.arw * np.sqrt(identify.DT))
+    assert kf["fk_error"] == experiments.BEST_KF["fk_error_rest"]
     raw, nominal = (fk_rms({**STIFF, **c}) for c in (RAW_FK, experiments.BEST_PLATFORM))
     print(f"FK RMS norm: raw {raw:.4f}°, nominal compensation {nominal:.4f}°")
     assert nominal > 1.1 * raw
@@ -119,7 +122,7 @@ def test_stiff_platform_falls_back_to_fk():
                             30.0)
         fk_axes, kf_axes = (scoring.score(r, s, 5.0).rms for s in ("platform.att_fk", "fuzzy_ekf.att_est"))
         print(f"{name}: bias_kf / FK per axis {kf_axes / fk_axes}")
-        assert np.all(kf_axes <= 1.002 * fk_axes)
+        assert np.all(kf_axes <= (1.0 + 1e-6) * fk_axes)
 
 
 def hour_at_rest(seed: int = 5) -> identify.Log:

@@ -203,6 +203,8 @@ def _ms(values, digits: int = 3) -> str:
 def report(results: dict, pairs: int) -> str:
     """The robustness section as Markdown: the table, the targets met or not, what identify found."""
     bound = float(np.mean(runs.bias_bound(*bias_parameters()))) * RAD_TO_DEG * 3600.0
+    results = {n: r if "error" in r else {**r, **{m: r[m][:min(len(r[k]) for k in MOTIONS)] for m in MOTIONS}}
+               for n, r in results.items()}  # the pairs every motion has
     done = [n for n in VARIANTS if n in results]
     wall = sum(r["time"] for r in results.values())
     short = {n: len(results[n][MOTIONS[-1]]) for n in done if len(results[n].get(MOTIONS[-1], ())) < pairs
@@ -233,7 +235,7 @@ def report(results: dict, pairs: int) -> str:
         if "error" in res:
             lines.append(f"| {name} | — | identify failed: {res['error']} |" + " |" * (len(ESTIMATORS) - 1))
             continue
-        for motion in MOTIONS:
+        for motion in MOTIONS if res[MOTIONS[-1]] else ():
             lines.append(f"| {name} | {motion} | " + " | ".join(
                 _ms([norm(r[e]) for r in res[motion]], 4) for e in ESTIMATORS) + " |")
     lines += ["", "bias_kf after identify against the others (ratios of RMS norms per pair, mean ± SD; worst (pair, "
@@ -246,7 +248,7 @@ def report(results: dict, pairs: int) -> str:
         res = results[name]
         if "error" in res:
             continue
-        for motion in MOTIONS:
+        for motion in MOTIONS if res[MOTIONS[-1]] else ():
             rows = res[motion]
             ax = np.array([r["bias_kf_identified"][0] / r["fk_identified"][0] for r in rows])
             worse = int(np.sum(ax > 1.0 + runs.EQUAL))
