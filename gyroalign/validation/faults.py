@@ -534,7 +534,11 @@ def report(rows: list[Case]) -> str:
              "case in a fresh instance through fmpy. A case passes when a bad value gets the expected status",
              "(parameter: fmi2Error at initialisation; input, with discard_bad_input: fmi2Discard, then the run",
              "continues bit for bit as if the bad input had never come; by default fmi2Error), the message names",
-             "the variable, and no output is ever NaN or infinite.", "",
+             "the variable, and no output is ever NaN or infinite. A value inside its range (min and max included)",
+             "initialises and runs 5.5 s on the reference inputs, past the rise of `running`, in the reference's",
+             "mode and in every other (each choice's other items, each Boolean switch flipped). State cases also",
+             "cover reset, two instances (interleaved, on two threads), instantiation arguments, value references,",
+             "NULL arrays and a 1 MB String.", "",
              "| FMU | kind | cases | passed | silently accepted | NaN/Inf out | unnamed messages | not recovered |",
              "|---|---|---|---|---|---|---|---|"]
     for n in dict.fromkeys(r.component for r in rows):
