@@ -10,10 +10,11 @@ Cases per FMU (each in a fresh instance, through fmpy, one worker process per FM
   inputs, past the rise of ``running``, every step OK and every output finite. The values inside
   the range run again in every other mode of the component (``variants``: each other item of
   each choice, the other value of each Boolean switch: the bias filters, the compensation modes).
-- input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step 10 of a
-  run driven by the component's reference inputs, with ``discard_bad_input`` true. Expected:
-  fmi2Discard naming the input; then the good input of step 10 again: the rest of the run equals
-  the undisturbed run bit for bit. (By default a bad input is an fmi2Error: a state case.)
+- input: every input element × {NaN, ±Inf, 1e308, just outside its range}, set at step
+  BAD_STEP (after the rise of ``running``) of a run driven by the component's reference inputs,
+  with ``discard_bad_input`` true, in the reference's mode and in every other. Expected: fmi2Discard
+  naming the input; then the good input of that step again: the rest of the run equals the
+  undisturbed run of that mode bit for bit. (By default a bad input is an fmi2Error: a state case.)
 - state: the FMI 2.0 state machine (set a fixed parameter after initialisation, set an output,
   doStep after fmi2Terminate, doStep before initialisation, h = 0, h < 0, h beyond the largest
   step, a step past the stop time, a bad input without ``discard_bad_input`` (fmi2Error), h = 2T
@@ -43,8 +44,9 @@ from gyroalign import progress, system
 from gyroalign.validation import validate
 from gyroalign_components.common.fmu_adapter import DISCARD_BAD_INPUT
 
-STEPS, BAD_STEP = 20, 10  # steps per run; the step whose input is bad
-RISE_STEPS = 550  # steps of a parameter case that initialised: 0.5 s past the rise of running at t_rest = 5 s
+STEPS = 20  # steps of a state case's run
+RISE_STEPS = 550  # steps of a parameter or input case: 0.5 s past the rise of running at t_rest = 5 s
+BAD_STEP = 510  # the step whose input is bad: 0.1 s after the rise
 MESSAGE_LIMIT = 4096  # characters: a message about a huge value stays this short
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -178,7 +180,7 @@ def input_cases(name: str) -> list[Case]:
             continue
         values = _beyond(p, i, [math.nan, math.inf, -math.inf, 1e308])
         out += [Case(name, "input", n, _encode(float(v)), "discard") for v in values]
-    return out
+    return out + [Case(name, "input", c.variable, c.value, c.expect, variant=v) for v in variants(name) for c in out]
 
 
 STATE_CASES = ("set fixed parameter after init", "set output", "doStep after terminate", "doStep before init",
@@ -261,19 +263,21 @@ class _Run:
         self.runner.fmu.freeInstance()
 
 
-def _undisturbed(fmu, name, unzip) -> np.ndarray:
+def _undisturbed(fmu, name, unzip, variant: str = "", steps: int = STEPS) -> np.ndarray:
+    """The outputs of ``steps`` steps on the reference inputs in mode ``variant``."""
     r = _Run(fmu, name, unzip)
-    r.init()
+    r.init({**variant_params(name, variant), DISCARD_BAD_INPUT: True}, steps)
     y = []
-    for k in range(STEPS):
+    for k in range(steps):
         r.step(k)
         y.append(r.outputs())
     r.free()
     return np.array(y)
 
 
-def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
-    """Run one case in a fresh instance and fill in its outcome."""
+def run_case(c: Case, fmu: Path, unzip: Path, clean) -> Case:
+    """Run one case in a fresh instance and fill in its outcome; ``clean(variant, steps)``: the
+    undisturbed run."""
     r = _Run(fmu, c.component, unzip)
     value = _decode(c.value)
     try:
@@ -285,9 +289,9 @@ def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
                     break
                 c.finite = c.finite and bool(np.isfinite(r.outputs()).all())
         elif c.kind == "input":
-            r.init({DISCARD_BAD_INPUT: True})
+            r.init({**variant_params(c.component, c.variant), DISCARD_BAD_INPUT: True}, RISE_STEPS)
             ys = []
-            for k in range(STEPS):
+            for k in range(RISE_STEPS):
                 if k == BAD_STEP:  # the good row, then the bad element as the host would set it (raw)
                     r.runner.set(r.ins, r.ref.u[k])
                     v = r.runner.vars[c.variable]
@@ -296,10 +300,10 @@ def run_case(c: Case, fmu: Path, unzip: Path, clean: np.ndarray) -> Case:
                     c.finite = bool(np.isfinite(r.outputs()).all())
                 r.step(k)
                 ys.append(r.outputs())
-            c.recovered = bool(np.array_equal(np.array(ys), clean))
+            c.recovered = bool(np.array_equal(np.array(ys), clean(c.variant, RISE_STEPS)))
             c.finite = c.finite and bool(np.isfinite(ys).all())
         else:
-            c.status = _state_case(r, c.variable, clean)
+            c.status = _state_case(r, c.variable, clean("", STEPS))
         c.message = r.message() if c.status != "OK" else ""
     finally:
         r.free()
@@ -394,7 +398,7 @@ def _same_as(clean: np.ndarray, *runs: np.ndarray) -> str:
 
 
 def _reset(r: _Run, clean) -> str:
-    _run_of(r, BAD_STEP)
+    _run_of(r, STEPS // 2)
     s = r.call(r.runner.fmu.reset)
     s = s if s != "OK" else r.init()
     return s if s != "OK" else _same_as(clean, _run_of(r))
@@ -494,7 +498,13 @@ def worker(name: str, fmu: str, out: str) -> None:
     from fmpy import extract
 
     unzip = Path(extract(fmu))
-    clean = _undisturbed(Path(fmu), name, unzip)
+    runs: dict = {}
+
+    def clean(variant: str, steps: int) -> np.ndarray:
+        if (variant, steps) not in runs:
+            runs[(variant, steps)] = _undisturbed(Path(fmu), name, unzip, variant, steps)
+        return runs[(variant, steps)]
+
     rows = [asdict(run_case(c, Path(fmu), unzip, clean)) for c in cases(name)]
     Path(out).write_text(json.dumps(rows))
 
