@@ -34,7 +34,8 @@ def test_cases_are_generated_from_every_port():
 
 def test_every_other_mode_runs_the_values_inside_the_ranges():
     """Each other item of every choice and the other value of every Boolean parameter is a mode the
-    parameter cases inside their ranges run in again (unless the core refuses the mode alone)."""
+    parameter cases inside their ranges and every input case run in again (unless the core refuses
+    the mode alone)."""
     for name in system.COMPONENTS:
         cls = system.core_class(name)
         ref = faults.validate.reference_params(name)
@@ -47,8 +48,10 @@ def test_every_other_mode_runs_the_values_inside_the_ranges():
                 assert f"{p.name}={str(not ref.get(p.name, p.start)).lower()}" in modes
         inside = {c.variable for c in faults.parameter_cases(name) if c.expect != "error"}
         for mode in modes:
-            run = {c.variable for c in faults.cases(name) if c.variant == mode}
+            run = {c.variable for c in faults.cases(name) if c.variant == mode and c.kind == "parameter"}
             assert run == {v for v in inside if v.split("[")[0] != mode.partition("=")[0]}
+            assert {c.variable for c in faults.cases(name) if c.variant == mode and c.kind == "input"} == \
+                set(cls.input_names())
 
 
 def test_every_case_passes(rows):
